@@ -185,6 +185,27 @@ def test_a_change_of_body_is_detected_and_followed() -> None:
     assert bool((err < 4 * est.std[10:]).all()), (err, est.std[10:])
 
 
+def test_detector_baseline_learns_a_new_residual_level_without_alarm() -> None:
+    """Innovations of a heavy body carry model error: NIS at 40 times k instead of k from
+    the start, and 100 times higher again after a change. The baseline learns each level
+    in its warm-up, so the change is found within 3 samples and the new level after it is
+    no second alarm (a baseline that only creeps towards a new level with its 5 s time
+    constant raises one about 1.5 s later)."""
+    rate, k = 125.0, 6
+    rng = np.random.default_rng(3)
+    det = ChangeDetector(k, rate)
+    level = 40.0 * k
+    nis = level * rng.chisquare(k, 3000) / k
+    nis[:60] *= 50  # the estimate converging from its prior in the first half second
+    nis[1500:] *= 100  # a change
+    alarms = [i for i, v in enumerate(nis) if det.update(float(v))]
+    assert alarms and 1500 <= alarms[0] <= 1503, alarms
+    # after the change the NIS stays 100 times higher (nothing re-converges here): the
+    # baseline learns that in the alarm's warm-up too, and no second alarm follows
+    assert alarms == alarms[:1], alarms
+    assert det.baseline == pytest.approx(100 * level, rel=0.2)
+
+
 def test_no_detector_no_alarm_and_slow_tracking() -> None:
     """Without detection the forgetting alone follows the change, slowly."""
     n, swap = 1500, 300

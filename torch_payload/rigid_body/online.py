@@ -198,9 +198,10 @@ class ChangeEvent:
 class ChangeDetector:
     r"""One-sided CUSUM on normalised innovations, self-normalised.
 
-    With the NIS :math:`\nu_n` (k degrees of freedom), its slow running mean
-    :math:`b_n` (time constant :data:`BASELINE_S`, updated only while no evidence is
-    accumulating) and :math:`s_n = \min(\nu_n / \max(b_n, k), s_{max})`:
+    With the NIS :math:`\nu_n` (k degrees of freedom), its running mean :math:`b_n`
+    (updated only while no evidence is accumulating: the plain mean of the samples since
+    the middle of the last warm-up, an exponential one of time constant
+    :data:`BASELINE_S` once it has that many) and :math:`s_n = \min(\nu_n / \max(b_n, k), s_{max})`:
 
     .. math:: g_n = \max(0,\; g_{n-1} + s_n - s_{ref}), \qquad \text{alarm when } g_n > h
 
@@ -210,6 +211,12 @@ class ChangeDetector:
     :math:`\lceil h / (s_{max} - s_{ref}) \rceil` samples. The onset estimate is the
     sample after the last :math:`g = 0`. State: a handful of scalars (constant cost).
 
+    The baseline learns anew after the start and after every alarm: the innovations of a
+    body estimated online carry model error that grows with the body (the acceleration's
+    noise times its mass), so a baseline left at the last body's level, or at k, would
+    see that as a change. The first half of each warm-up is not learnt from: the estimate
+    is still converging there.
+
     Args:
         n_rows: k, the degrees of freedom of one sample's NIS.
         rate_hz: sample rate [Hz], to turn the times below into samples.
@@ -218,8 +225,8 @@ class ChangeDetector:
         warmup_s: no alarms for this long after the start and after each alarm [s].
     """
 
-    __slots__ = ("_a", "_b", "_clip", "_g", "_h", "_hold", "_k", "_last_zero", "_n", "_ref",
-                 "_warm", "last_event", "n_alarms")
+    __slots__ = ("_a", "_b", "_clip", "_g", "_h", "_hold", "_j", "_k", "_last_zero",
+                 "_learn_below", "_n", "_ref", "_warm", "last_event", "n_alarms")
 
     def __init__(
         self,
@@ -244,8 +251,11 @@ class ChangeDetector:
         self._b = self._k
         self._g = 0.0
         self._n = 0
-        self._hold = self._warm
+        self._hold = 0
+        self._j = 0
+        self._learn_below = 0
         self._last_zero = 0
+        self._start_hold(self._warm)
         self.last_event: ChangeEvent | None = None
         self.n_alarms = 0
 
@@ -261,8 +271,19 @@ class ChangeDetector:
 
     def hold(self, samples: int) -> None:
         """No alarms for the next ``samples`` samples (a new trajectory, a known event)."""
-        self._hold = max(self._hold, int(samples))
+        if int(samples) > self._hold:
+            self._start_hold(int(samples))
         self._g = 0.0
+
+    def _start_hold(self, samples: int) -> None:
+        self._hold = samples
+        self._learn_below = samples // 2  # learn in the second half of the hold
+        self._j = 0
+
+    def _learn(self, nis: float) -> None:
+        self._j += 1
+        w = 1.0 / self._j
+        self._b += (w if w > self._a else self._a) * (nis - self._b)
 
     def update(self, nis: float) -> bool:
         """Feed one NIS value; True when it raises an alarm (then :attr:`last_event`)."""
@@ -270,7 +291,8 @@ class ChangeDetector:
         self._n = n + 1
         if self._hold > 0:
             self._hold -= 1
-            self._b += self._a * (nis - self._b)
+            if self._hold < self._learn_below:
+                self._learn(nis)
             self._g = 0.0
             self._last_zero = n
             return False
@@ -279,7 +301,7 @@ class ChangeDetector:
         if g <= 0.0:
             self._g = 0.0
             self._last_zero = n
-            self._b += self._a * (nis - self._b)
+            self._learn(nis)
             return False
         self._g = g
         if g <= self._h:
@@ -287,7 +309,7 @@ class ChangeDetector:
         self.last_event = ChangeEvent(alarm=n, onset=self._last_zero + 1, statistic=g)
         self.n_alarms += 1
         self._g = 0.0
-        self._hold = self._warm
+        self._start_hold(self._warm)
         return True
 
 

@@ -9,6 +9,10 @@ from the start of the recording, until the online mass estimate stayed within 2 
 of the truth and the centre of mass within 5 mm, for RLS and RTLS on the F/T route and RLS
 on the effort route (the recordings start at rest; the motion fades in over its first 2 s,
 so "seconds of excitation motion" and "seconds of recording" are the same clock here).
+``--trials`` independent sets of recordings (calibration and payloads, other seeds): one
+recording's time is one draw of a noisy statistic, so the table gives the median and the
+worst. The default preprocessing (causal parallel filtering) is compared with filtering
+the signals first.
 
 Cost per update: the median wall time of ``RecursiveEstimator.update`` on one thread
 (numpy/BLAS/torch limited to one thread before they are imported), over precomputed rows,
@@ -74,7 +78,16 @@ SWAPS = {
 #: The issue's targets: mass within 2 % in under 2 s of motion; an update under 100 us.
 TARGET_MASS_2PCT_S = 2.0
 TARGET_UPDATE_US = 100.0
-RUNS = (("wrench", "rls"), ("wrench", "rtls"), ("effort", "rls"))
+#: (source, method, filtering) of the convergence table; the first three are the defaults'
+#: and also run on the swaps, the last two the older preprocessing for comparison.
+RUNS = (("wrench", "rls", "regressor"), ("wrench", "rtls", "regressor"),
+        ("effort", "rls", "regressor"), ("wrench", "rls", "signals"),
+        ("effort", "rls", "signals"))
+SWAP_RUNS = RUNS[:3]
+
+
+def _key(source: str, method: str, filtering: str) -> str:
+    return f"{source}_{method}" + ("" if filtering == "regressor" else f"_{filtering}")
 
 
 def _record(root: Path, name: str, payload: str, seed: int, duration: float) -> Path:
@@ -162,6 +175,20 @@ def _cost(cal: Calibration, data: Path, repeats: int) -> dict[str, Any]:
         dyn.payload_regressor(q, qd, qdd)
         times.append(time.perf_counter() - t0)
     out["effort_physics_one_sample_us"] = statistics.median(times) * 1e6
+    # parallel filtering on a robot: one StreamingLowpass step over a sample's rows and
+    # measurements (F/T: 6 x 16 + 6 channels; efforts: 6 x 22 + 6)
+    from torch_payload.online import StreamingLowpass
+
+    for key, width in (("row_filter_wrench_one_sample_us", 6 * 17),
+                       ("row_filter_effort_one_sample_us", 6 * 23)):
+        f = StreamingLowpass(width, 125.0, start="zero")
+        x = np.random.default_rng(0).normal(size=(2000, width))
+        times = []
+        for i in range(len(x)):
+            t0 = time.perf_counter_ns()
+            f(x[i])
+            times.append(time.perf_counter_ns() - t0)
+        out[key] = float(np.median(times)) * 1e-3
     out["driver_loop_update_us_median"] = run.update_us_median
     return out
 
@@ -189,6 +216,8 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=300)
     p.add_argument("--swap-at", type=float, default=10.0)
     p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--trials", type=int, default=5,
+                   help="independent sets of recordings (calibration + payloads)")
     p.add_argument("--shots", default=None,
                    help="folder for the report and its screenshots (default: a temp folder)")
     p.add_argument("--no-browser", action="store_true")
@@ -197,29 +226,39 @@ def main() -> None:
     t_start = time.perf_counter()
     shots = Path(args.shots) if args.shots else Path(tempfile.mkdtemp(prefix="online_report_"))
     shots.mkdir(parents=True, exist_ok=True)
-    payload_rows: list[dict[str, Any]] = []
+    payload_rows: list[dict[str, Any]] = [
+        {"payload": name, "spec": spec, "seeds": [], **{_key(*r): [] for r in RUNS}}
+        for name, spec in PAYLOADS.items()]
     swap_rows: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
-        cal_path = _record(root, "calibration", "none", args.seed, args.duration)
-        cal = calibrate(cal_path, effort=True)
-        for k, (name, spec) in enumerate(PAYLOADS.items()):
-            data = _record(root, f"p{k}", spec, args.seed + 1 + k, args.duration)
-            row: dict[str, Any] = {"payload": name, "spec": spec}
-            for source, method in RUNS:
-                run = run_online(data, calibration=cal, source=source, method=method)
-                row[f"{source}_{method}"] = _summary(run)
-                seg = run.convergence[0]
-                print(f"{name:26s} {source:6s} {method:4s}: mass 2 % {seg['mass_2pct_s']} s, "
-                      f"1 % {seg['mass_1pct_s']} s, com 5 mm {seg['com_5mm_s']} s, final "
-                      f"{seg['final_mass_error_pct']:.3f} % / {seg['final_com_error_mm']:.2f} "
-                      f"mm, false alarms {run.false_alarms}", flush=True)
-            payload_rows.append(row)
-            if k == 2:
-                cost = _cost(cal, data, args.repeats)
-                print("cost per update [us]:", {k2: round(v, 1) for k2, v in cost.items()},
-                      flush=True)
-                report_data = data
+        for trial in range(args.trials):
+            base = args.seed + 20 * trial  # trial 0: the seeds of the earlier single trial
+            cal_path_t = _record(root, f"calibration{trial}", "none", base, args.duration)
+            cals = {f: calibrate(cal_path_t, effort=True, filtering=f)
+                    for f in ("regressor", "signals")}
+            for k, (name, spec) in enumerate(PAYLOADS.items()):
+                data = _record(root, f"t{trial}p{k}", spec, base + 1 + k, args.duration)
+                row = payload_rows[k]
+                row["seeds"].append(base + 1 + k)
+                for source, method, filtering in RUNS:
+                    run = run_online(data, calibration=cals[filtering], source=source,
+                                     method=method, filtering=filtering)
+                    row[_key(source, method, filtering)].append(_summary(run))
+                    seg = run.convergence[0]
+                    print(f"trial {trial} {name:26s} {source:6s} {method:4s} {filtering:9s}: "
+                          f"mass 2 % {seg['mass_2pct_s']} s, 1 % {seg['mass_1pct_s']} s, com "
+                          f"5 mm {seg['com_5mm_s']} s, final "
+                          f"{seg['final_mass_error_pct']:.3f} % / "
+                          f"{seg['final_com_error_mm']:.2f} mm, false alarms "
+                          f"{run.false_alarms}", flush=True)
+                if trial == 0 and k == 2:
+                    cal, cal_path = cals["regressor"], cal_path_t
+                    effort_noise = {f: list(c.effort_noise_std or ()) for f, c in cals.items()}
+                    cost = _cost(cal, data, args.repeats)
+                    print("cost per update [us]:",
+                          {k2: round(v, 1) for k2, v in cost.items()}, flush=True)
+                    report_data = data
         for j, (name, (before, after)) in enumerate(SWAPS.items()):
             ds = None
             tried = []
@@ -234,10 +273,10 @@ def main() -> None:
             if ds is None:
                 swap_rows.append({"swap": name, "error": f"no seed with one motion: {tried}"})
                 continue
-            row = {"swap": name, "seed": seed, "seeds_skipped": len(tried)}
-            for source, method in RUNS:
+            srow: dict[str, Any] = {"swap": name, "seed": seed, "seeds_skipped": len(tried)}
+            for source, method, _ in SWAP_RUNS:
                 run = run_online(ds, calibration=cal, source=source, method=method)
-                row[f"{source}_{method}"] = _summary(run)
+                srow[f"{source}_{method}"] = _summary(run)
                 det = run.detections[0]
                 after_seg = run.convergence[1]
                 print(f"{name:24s} {source:6s} {method:4s}: detected after "
@@ -246,7 +285,7 @@ def main() -> None:
                       f"s, com 5 mm {after_seg['com_5mm_s']} s", flush=True)
                 if j == 1 and source == "wrench" and method == "rls":
                     swap_for_report = (ds, run)
-            swap_rows.append(row)
+            swap_rows.append(srow)
 
         # ---- the report, looked at in a browser
         from torch_payload.identify import identify_payload
@@ -264,32 +303,31 @@ def main() -> None:
                    "report_swap": _screenshot(html_sw, shots / "report_swap.png")}
     print("browser:", browser, "in", shots)
 
-    def worst(key: str, source: str = "wrench", method: str = "rls") -> float:
-        vals = [r[f"{source}_{method}"]["convergence"][0][key] for r in payload_rows]
-        return math.inf if any(v is None for v in vals) else max(vals)
-
-    targets = {
-        "mass_2pct_under_2s_wrench_rls": {"target_s": TARGET_MASS_2PCT_S,
-                                          "worst_s": worst("mass_2pct_s"),
-                                          "met": worst("mass_2pct_s") < TARGET_MASS_2PCT_S},
-        "mass_2pct_under_2s_wrench_rtls": {"target_s": TARGET_MASS_2PCT_S,
-                                           "worst_s": worst("mass_2pct_s", method="rtls"),
-                                           "met": worst("mass_2pct_s", method="rtls")
-                                           < TARGET_MASS_2PCT_S},
-        "mass_2pct_under_2s_effort_rls": {"target_s": TARGET_MASS_2PCT_S,
-                                          "worst_s": worst("mass_2pct_s", "effort"),
-                                          "met": worst("mass_2pct_s", "effort")
-                                          < TARGET_MASS_2PCT_S},
+    targets: dict[str, Any] = {}
+    for source, method, filtering in RUNS:
+        key = _key(source, method, filtering)
+        med = max(_median_s([s["convergence"][0]["mass_2pct_s"] for s in r[key]])
+                  for r in payload_rows)
+        worst = max(_worst_s([s["convergence"][0]["mass_2pct_s"] for s in r[key]])
+                    for r in payload_rows)
+        n_over = sum(1 for r in payload_rows for s in r[key]
+                     if _worst_s([s["convergence"][0]["mass_2pct_s"]]) >= TARGET_MASS_2PCT_S)
+        targets[f"mass_2pct_under_2s_{key}"] = {
+            "target_s": TARGET_MASS_2PCT_S, "largest_median_s": med, "worst_s": worst,
+            "recordings_over": n_over, "recordings": sum(len(r[key]) for r in payload_rows),
+            "met_on_medians": med < TARGET_MASS_2PCT_S, "met": worst < TARGET_MASS_2PCT_S}
+    targets.update({
         "update_under_100us_rls": {"target_us": TARGET_UPDATE_US,
                                    "median_us": cost["rls_us"],
                                    "met": cost["rls_us"] < TARGET_UPDATE_US},
         "update_under_100us_rtls": {"target_us": TARGET_UPDATE_US,
                                     "median_us": cost["rtls_us"],
                                     "met": cost["rtls_us"] < TARGET_UPDATE_US},
-    }
+    })
     path = write_result("online", {
         "args": vars(args), "payloads": payload_rows, "swaps": swap_rows,
         "cost_per_update_us": cost, "targets": targets, "browser": browser,
+        "calibrated_effort_noise_std_trial0": effort_noise,
         "screenshots": str(shots), "wall_s": time.perf_counter() - t_start})
     print("targets:", targets)
     print("wrote", path)
@@ -298,8 +336,17 @@ def main() -> None:
     update_readme("online", _table(json.loads(path.read_text())))
 
 
+def _median_s(vals: list[float | None]) -> float:
+    """Median of times, a time never reached counting as infinite."""
+    return float(np.median([math.inf if v is None else v for v in vals]))
+
+
+def _worst_s(vals: list[float | None]) -> float:
+    return max(math.inf if v is None else v for v in vals)
+
+
 def _t(x: float | None) -> str:
-    return "not reached" if x is None else f"{x:.2f}"
+    return "not reached" if x is None or x == math.inf else f"{x:.2f}"
 
 
 def _cell(seg: dict[str, Any]) -> str:
@@ -311,47 +358,76 @@ def _cell(seg: dict[str, Any]) -> str:
     return f"{_t(seg['mass_2pct_s'])} / {_t(seg['mass_1pct_s'])} / {com}"
 
 
+def _stats_cell(runs: list[dict[str, Any]]) -> str:
+    """median (worst) over the trials of the three times of the first segment."""
+    parts = []
+    for k in ("mass_2pct_s", "mass_1pct_s", "com_5mm_s"):
+        vals = [r["convergence"][0][k] for r in runs]
+        parts.append(f"{_t(_median_s(vals))} ({_t(_worst_s(vals))})")
+    return " / ".join(parts)
+
+
+def _zcell(runs: list[dict[str, Any]]) -> str:
+    z = [max(abs(v) for v in r["final_z_m_mc"]) for r in runs if r.get("final_z_m_mc")]
+    return "–" if not z else f"{float(np.median(z)):.1f} ({max(z):.1f})"
+
+
 def _table(r: dict[str, Any]) -> str:
     """The README section from ``results/online.json``."""
     c = r["cost_per_update_us"]
     tg = r["targets"]
+    n_tr = r["args"].get("trials", 1)
     lines = [
         "## Online identification (`online.py`, nominal plant)", "",
         "Recursive estimator of `torch_payload/rigid_body/online.py` run sample by sample over"
         f" {r['args']['duration']:g} s `excitation` recordings with `realistic` noise"
-        " (`torch_payload.online.run_online`: causal 10 Hz Butterworth, gripper subtracted"
-        " from a batch calibration on a separate gripper-only recording, F/T offsets as"
-        " unknowns, forgetting memory 10 s, CUSUM change detection). Times are seconds from"
-        " the start of the recording (it starts at rest; the motion fades in over the first"
-        " 2 s) until the estimate *stayed* within the tolerance to the end. F/T = wrench"
-        " route, efforts = effort route (URDF model, friction as unknowns with the calibration"
-        " as prior). z: final (estimate - truth) / reported std of m, m cx, m cy, m cz (F/T"
-        " RLS), the largest of the four.", "",
+        " (`torch_payload.online.run_online`: causal 10 Hz Butterworth with parallel"
+        " filtering, gripper subtracted from a batch calibration on a separate gripper-only"
+        " recording, F/T offsets as unknowns, forgetting memory 10 s, CUSUM change"
+        " detection). Times are seconds from the start of the recording (the motion fades in"
+        " over the first 2 s) until the estimate *stayed* within the tolerance to the end:"
+        f" **median (worst) over {n_tr} independent trials** (each its own calibration and"
+        " payload recordings). F/T = wrench route, efforts = effort route (URDF model,"
+        " friction as unknowns with the calibration as prior). z: final (estimate - truth) /"
+        " reported std of m, m cx, m cy, m cz (F/T RLS), the largest of the four, median"
+        " (worst).", "",
         "| payload | F/T RLS: mass 2 % / 1 % / com 5 mm [s] | F/T RTLS: 2 % / 1 % / com [s] |"
-        " efforts RLS: 2 % / 1 % / com [s] | final F/T RLS error: mass % / com mm | F/T RLS"
-        " max z |", "|---|---|---|---|---|---|"]
+        " efforts RLS: 2 % / 1 % / com [s] | F/T RLS max z |", "|---|---|---|---|---|"]
     for row in r["payloads"]:
-        w = row["wrench_rls"]["convergence"][0]
-        z = row["wrench_rls"].get("final_z_m_mc")
-        zs = "–" if z is None else f"{max(abs(v) for v in z):.1f}"
-        lines.append(f"| {row['payload']} | {_cell(w)} |"
-                     f" {_cell(row['wrench_rtls']['convergence'][0])} |"
-                     f" {_cell(row['effort_rls']['convergence'][0])} |"
-                     f" {w['final_mass_error_pct']:.3f} / {w['final_com_error_mm']:.2f} | {zs} |")
+        lines.append(f"| {row['payload']} | {_stats_cell(row['wrench_rls'])} |"
+                     f" {_stats_cell(row['wrench_rtls'])} | {_stats_cell(row['effort_rls'])} |"
+                     f" {_zcell(row['wrench_rls'])} |")
 
     def verdict(key: str) -> str:
-        t = tg[key]
-        worst = ("not reached" if t["worst_s"] in (None, float("inf"))
-                 else f"{t['worst_s']:.2f} s")
-        return f"**{'met' if t['met'] else 'not met'}** (worst {worst})"
+        t = tg[f"mass_2pct_under_2s_{key}"]
+        return (f"{'met' if t['met_on_medians'] else 'not met'} on the medians (largest"
+                f" {_t(t['largest_median_s'])} s), {t['recordings_over']} of"
+                f" {t['recordings']} recordings over (worst {_t(t['worst_s'])} s)")
 
     lines += ["", "Target \"mass within 2 % in under 2 s of excitation motion\": F/T RLS "
-              f"{verdict('mass_2pct_under_2s_wrench_rls')}, F/T RTLS "
-              f"{verdict('mass_2pct_under_2s_wrench_rtls')}, efforts RLS "
-              f"{verdict('mass_2pct_under_2s_effort_rls')}.", "",
+              f"**{verdict('wrench_rls')}**; F/T RTLS **{verdict('wrench_rtls')}**; efforts"
+              f" RLS **{verdict('effort_rls')}**.", "",
+              "The older preprocessing, the signals low-passed first and the rows built from"
+              " them (`filtering=\"signals\"`), on the same recordings:", "",
+              "| payload | F/T RLS, filtered signals | efforts RLS, filtered signals |",
+              "|---|---|---|"]
+    for row in r["payloads"]:
+        lines.append(f"| {row['payload']} | {_stats_cell(row['wrench_rls_signals'])} |"
+                     f" {_stats_cell(row['effort_rls_signals'])} |")
+    en = r.get("calibrated_effort_noise_std_trial0", {})
+
+    def big3(f: str) -> str:
+        v = en.get(f, [])
+        return "–" if len(v) < 3 else "/".join(f"{x:.2f}" for x in v[:3])
+
+    lines += ["", "Filtering the signals breaks the effort route's equation at every friction"
+              " reversal (the low-pass does not commute with sign(qd)): the calibrated"
+              f" residual std of joints 1-3 is {big3('signals')} N m with filtered signals"
+              f" against {big3('regressor')} N m with parallel filtering (trial 0), so it"
+              f" needs several times longer (efforts {verdict('effort_rls_signals')}).", "",
               "The reported std is the recursion's covariance times the variance inflation of"
               " the filter that gave the calibrated noise std (`online."
-              "filter_variance_inflation`, about 7 for the zero-phase 10 Hz low-pass: filtered"
+              "filter_variance_inflation`, about 6 for the causal 10 Hz low-pass: filtered"
               " noise is correlated, the recursion treats samples as independent)"
               " plus, for the payload, the calibrated gripper's covariance.", "",
               f"Cost per update (median, one core: numpy/BLAS/torch limited to one thread):"
@@ -362,7 +438,12 @@ def _table(r: dict[str, Any]) -> str:
               f" **{'met' if tg['update_under_100us_rls']['met'] else 'not met'}**."
               " It is a numpy fast path over preallocated arrays with two LAPACK Cholesky"
               " solves (`dposv`), not torch: checked against a plain torch reference to 1e-10."
-              " Not in that number: the motion signals. One per-sample call of the torch"
+              " Parallel filtering adds one `StreamingLowpass` step over the sample's rows and"
+              " measurements:"
+              f" {c.get('row_filter_wrench_one_sample_us', float('nan')):.1f} us (F/T, 102"
+              f" channels), {c.get('row_filter_effort_one_sample_us', float('nan')):.1f} us"
+              " (efforts, 138)."
+              " Not in those numbers: the motion signals. One per-sample call of the torch"
               " kinematics and regressor takes"
               f" {c.get('torch_kinematics_analytic_one_sample_us', float('nan')) / 1e3:.2f} ms"
               " with the analytic Jdot qd (`SensorKinematics(jdot=\"analytic\")`, what the"
@@ -400,8 +481,9 @@ def _table(r: dict[str, Any]) -> str:
         lines.append(f"| {row['swap']} | " + " | ".join(cells) + " |")
     for row in r["payloads"]:
         for key in ("wrench_rls", "wrench_rtls", "effort_rls"):
-            runs += 1
-            false_alarms += row[key]["false_alarms"]
+            for d in row[key]:
+                runs += 1
+                false_alarms += d["false_alarms"]
     b = r["browser"]
     lines += ["", f"False alarms in the {runs} runs: {false_alarms}. The delay is the causal"
               " filter's lag (~42 ms group delay, partly) plus the samples the CUSUM needs."

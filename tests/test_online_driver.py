@@ -100,10 +100,62 @@ def test_recursive_estimate_is_the_batch_estimate_on_noise_free_data(rec: dict[s
     assert err["final_mass_error_pct"] < 0.1 and err["final_com_error_mm"] < 0.5
 
 
+def test_parallel_filtering_keeps_the_equation_on_noise_free_data(rec: dict[str, Path]
+                                                                   ) -> None:
+    """Causal parallel filtering (the default) at 10 Hz on noise-free data: the rows and the
+    wrench pass through one linear filter, so the estimate is the truth up to the central
+    difference's error in qdd (the recorded qdd here is MuJoCo's exact one; online it is
+    differentiated from qd, as a robot has it). The filtered-signals way is several times
+    further off (0.017 % / 0.05 mm measured), from the filter meeting the nonlinearity."""
+    ds = read_dataset(rec["box"])
+    phi_g = InertialParameters(torch.tensor(ds.metadata.phi_gripper, dtype=torch.float64))
+    kw = dict(phi_gripper=phi_g, memory_s=math.inf, detect=False,
+              noise_std=[0.1, 0.1, 0.1, 0.005, 0.005, 0.005], prior_std=[1e4] * 16)
+    par = run_online(ds, **kw).convergence[0]  # type: ignore[arg-type]
+    sig = run_online(ds, filtering="signals", **kw).convergence[0]  # type: ignore[arg-type]
+    assert par["final_mass_error_pct"] < 0.01 and par["final_com_error_mm"] < 0.02, par
+    assert par["final_com_error_mm"] < sig["final_com_error_mm"] / 2, (par, sig)
+
+
+def test_row_filter_is_the_streaming_filter_from_zero(rec: dict[str, Path]) -> None:
+    """What OnlineSignals.filter_rows does to the stream's rows (vectorised) is what a
+    StreamingLowpass started from zero does sample by sample, the first row counted zero."""
+    sig = causal_preprocess(read_dataset(rec["box"]))
+    assert sig.pending_cutoff_hz == DEFAULT_CUTOFF_HZ
+    x = np.concatenate((sig.effort, sig.wrench), 1)[:300]
+    sig_short = type(sig)(**{**sig.__dict__, **{k: getattr(sig, k)[:300] for k in (
+        "t", "q", "qd", "qdd", "effort", "wrench", "trajectory_id", "index")}})
+    f = StreamingLowpass(12, sig.rate_hz, start="zero")
+    loop = np.stack([f(np.zeros(12) if i == 0 else x[i]) for i in range(len(x))])
+    np.testing.assert_allclose(sig_short.filter_rows(x), loop, rtol=1e-12, atol=1e-12)
+    assert np.abs(loop[1:]).min() >= 0 and np.abs(loop[-1]).max() > 1.0  # not all zeros
+
+
+def test_effort_calibration_finds_the_simulated_friction(rec: dict[str, Path]) -> None:
+    """Parallel filtering of the calibration's rows: the joints' Coulomb friction comes out
+    as MuJoCo's frictionloss of the compiled model (the oracle), the viscous term as no
+    correction to the URDF's damping. Filtering the signals first gives 5.4 N m for 6."""
+    from torch_payload.sim.model import build_model
+    from torch_payload.sim.robot import RobotDescription
+
+    cal = calibrate(rec["cal"])
+    assert cal.friction is not None and cal.filtering == "regressor"
+    fr = np.asarray(cal.friction)
+    truth = build_model(RobotDescription.load()).model.dof_frictionloss
+    np.testing.assert_allclose(fr[1::2], truth, rtol=5e-3)
+    assert np.abs(fr[0::2]).max() < 0.05  # [N m s/rad], against a URDF damping of 1.2-6
+    assert cal.coulomb_velocity in (0.0, 1e-3, 3e-3, 1e-2)
+
+
 def test_online_with_a_calibration_agrees_with_identify_payload(rec: dict[str, Path]) -> None:
     """End to end (default preprocessing: causal here, zero-phase there; batch-calibrated
-    gripper), noise-free: the two answers agree to a small fraction of the targets."""
-    run = run_online(rec["box"], calibration=rec["cal"])
+    gripper), noise-free: the two answers agree to a small fraction of the targets.
+
+    No change detection here: without sensor noise the calibrated noise std is the model
+    error alone (2e-3 N), and the differentiated qdd's error at friction reversals (~0.1 N
+    for ~0.1 s) is a change to a detector scaled by it. The false-alarm checks are on
+    ``realistic`` recordings (the swap tests below, ``benchmarks/online.py``)."""
+    run = run_online(rec["box"], calibration=rec["cal"], detect=False)
     batch = identify_payload(rec["box"], calibration=rec["cal"])
     assert run.body == "payload" and batch.body == "payload"
     m_on, m_b = float(run.final.mass), float(batch.parameters.mass)
@@ -111,7 +163,6 @@ def test_online_with_a_calibration_agrees_with_identify_payload(rec: dict[str, P
     assert float(torch.linalg.vector_norm(run.final.com - batch.parameters.com)) < 1e-4
     seg = run.convergence[0]
     assert seg["mass_2pct_s"] is not None and seg["mass_2pct_s"] < 3.0
-    assert run.false_alarms == 0 and run.detections == []
     assert run.update_us.shape == run.t.shape
 
 
@@ -152,6 +203,15 @@ def test_a_payload_swap_while_moving_is_detected_and_followed(swap_run: tuple[Da
     assert abs(float(run.final.mass) - 2.0) < 0.02
 
 
+@pytest.mark.parametrize("source", ["wrench", "effort"])
+def test_no_false_alarm_while_holding_one_body(rec: dict[str, Path], source: str) -> None:
+    """``realistic`` noise, one body held for 12 s (the 2 kg cylinder, whose model error in
+    the differentiated acceleration is larger than the gripper's): no alarm."""
+    run = run_online(rec["b_r"], calibration=rec["cal_r"], source=source)
+    assert run.alarms == [], run.alarms
+    assert run.convergence[0]["final_mass_error_pct"] < 1.0
+
+
 def test_back_to_back_recordings_are_a_swap(rec: dict[str, Path]) -> None:
     run = run_online([rec["a_r"], rec["b_r"]], calibration=rec["cal_r"], method="rtls")
     assert len(run.swaps) == 1 and len(run.truth) == 2
@@ -161,11 +221,25 @@ def test_back_to_back_recordings_are_a_swap(rec: dict[str, Path]) -> None:
     assert np.all(np.diff(run.t) > 0)
 
 
+def test_a_new_recording_reopens_the_offsets_at_its_alarm(rec: dict[str, Path]) -> None:
+    """Two recordings of other seeds back to back: another payload *and* other F/T offsets
+    (the simulator draws them per recording, as a re-zeroed sensor). The alarm at the
+    change reopens the offsets too, so they are learnt anew instead of absorbing part of
+    the change: the centre of mass ends 0.03 mm off (0.70 mm when only the body reopens)."""
+    run = run_online([rec["a_r"], rec["b_44"]], calibration=rec["cal_r"])
+    assert len(run.detections) == 1 and run.detections[0]["delay_s"] is not None
+    after = run.convergence[1]
+    assert after["final_com_error_mm"] < 0.2 and after["final_mass_error_pct"] < 0.2, after
+
+
 def test_effort_route(rec: dict[str, Path]) -> None:
-    """Efforts only: the targets of the batch effort route (mass 3 %, com 10 mm)."""
+    """Efforts only, noise-free: within the batch effort route's targets (mass 3 %, com
+    10 mm) by far, and the mass within 2 % in under the 2 s the issue asks of the online
+    estimate (0.26 s measured; 3.4 s with the signals filtered first)."""
     run = run_online(rec["box"], calibration=rec["cal"], source="effort")
     seg = run.convergence[0]
-    assert seg["final_mass_error_pct"] < 3.0 and seg["final_com_error_mm"] < 10.0
+    assert seg["final_mass_error_pct"] < 0.3 and seg["final_com_error_mm"] < 1.0, seg
+    assert seg["mass_2pct_s"] is not None and seg["mass_2pct_s"] < 2.0, seg
     assert run.names[10:] == tuple(n for j in ("shoulder_pan_joint", "shoulder_lift_joint",
                                                "elbow_joint", "wrist_1_joint",
                                                "wrist_2_joint", "wrist_3_joint")
@@ -185,6 +259,17 @@ def test_errors_name_the_problem(rec: dict[str, Path], tmp_path: Path) -> None:
         swap_payload(rec["a_r"], rec["b_r"], 100.0)
     with pytest.raises(ValueError, match="follow different motions"):
         swap_payload(rec["a_r"], rec["b_44"], 6.0)
+
+
+def test_a_calibration_for_other_filtering_is_refused(rec: dict[str, Path]) -> None:
+    cal = calibrate(rec["cal"], effort=False, filtering="signals")
+    assert cal.filtering == "signals"
+    with pytest.raises(ValueError, match="calibration: made for filtering='signals'"):
+        run_online(rec["box"], calibration=cal)
+    with pytest.raises(ValueError, match="--filtering"):
+        run_online(rec["box"], calibration=rec["cal"], filtering="both")
+    run = run_online(rec["box"], calibration=cal, filtering="signals")  # its own: fine
+    assert run.convergence[0]["final_mass_error_pct"] < 0.5
 
 
 def test_calibration_object_and_json(rec: dict[str, Path]) -> None:
@@ -224,6 +309,19 @@ def test_cli_identify_online(rec: dict[str, Path], capsys: pytest.CaptureFixture
     assert parser.parse_args(["report", "--data", "x"]).out == "report.html"
     # the --cutoff default is the library's (not imported there, to keep --help fast)
     assert parser.parse_args(["identify-online", "--data", "x"]).cutoff == DEFAULT_CUTOFF_HZ
+    args = parser.parse_args(["identify-online", "--data", str(rec["box"]), "--calibration",
+                              str(rec["cal"]), "--every", "2"])
+    assert args.func(args) == 0
+    text = capsys.readouterr().out
+    table = [ln.split() for ln in text.splitlines()[1:]
+             if ln[:8].strip().replace(".", "").isdigit()]
+    assert [row[0] for row in table] == ["0.00", "2.00", "4.00", "6.00"], text  # 8 s long
+    assert abs(float(table[-1][1]) - 1.0) < 0.01 and "segment 0 from" in text
+    args = parser.parse_args(["identify-online", "--data", str(rec["box"]), "--calibration",
+                              str(rec["cal"]), "--filtering", "signals", "--json"])
+    assert args.func(args) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert any("of the signals" in n for n in out["notes"]), out["notes"]
 
 
 def test_filter_variance_inflation_is_what_filtered_noise_hides() -> None:

@@ -10,20 +10,28 @@ What happens per sample (:func:`run_online`):
    preprocess` filters forwards and backwards (zero phase), which needs the future of the
    signal: a robot cannot do that while it moves. Here the same Butterworth low-pass
    (:data:`~torch_payload.signal.DEFAULT_CUTOFF_HZ`, :data:`~torch_payload.signal.
-   DEFAULT_ORDER`) runs forwards only (:class:`StreamingLowpass`, started at rest on the
-   first sample), on q, qd, the efforts and the wrench alike, so that both sides of the
-   regression carry the same lag (about 42 ms at 10 Hz, order 4). qdd is the central
-   difference of the filtered qd, which is centred one sample back; so every signal is
-   taken one sample back too, and the estimate available at sample n describes sample
-   n - 1. The filter, the kinematics and the regressor act sample by sample; here they run
+   DEFAULT_ORDER`) runs forwards only (:class:`StreamingLowpass`). qdd is the central
+   difference of qd, which is centred one sample back; so every signal is taken one sample
+   back too, and the estimate available at sample n describes sample n - 1.
+   ``filtering="regressor"`` (default): *parallel filtering*, as in the batch
+   identification: the rows of step 2 are built from the recorded q, qd (and that qdd),
+   then the rows and the measurements pass through the same causal low-pass, started from
+   zero (the first sample of a trajectory gives no row: its qdd would need the velocity
+   before it). A linear filter applied to both sides of a linear equation keeps it exact, so on
+   noise-free data the filter costs nothing but its lag. ``"signals"``: the older way, q,
+   qd, the efforts and the wrench low-passed first (started at rest on the first sample)
+   and the rows built from the filtered signals; the filter does not commute with the
+   model's nonlinearity, the joints' sign(qd) friction above all, which costs the effort
+   route a factor of several in convergence time (``benchmarks/online.py``).
+   The filter, the kinematics and the regressor act sample by sample; here they run
    vectorised over the recording for speed, which gives exactly the numbers a per-sample
    loop would (:class:`StreamingLowpass` is tested against the vectorised filter).
 2. Rows: the F/T route (``source="wrench"``): the Newton–Euler regressor of the measurement
    frame plus six constant F/T offsets, against the wrench minus the calibrated gripper's
    (``phi_gripper`` from a batch calibration, :func:`calibrate`); the effort route
-   (``source="effort"``): ``RobotDynamics.payload_regressor`` plus the friction regressor,
-   against the efforts minus the URDF model's torques, with the friction's prior from the
-   calibration.
+   (``source="effort"``): ``RobotDynamics.payload_regressor`` plus the friction regressor
+   (with the calibration's Coulomb smoothing), against the efforts minus the URDF model's
+   torques, with the friction's prior from the calibration.
 3. One :meth:`~torch_payload.rigid_body.online.RecursiveEstimator.update` (RLS or RTLS,
    stabilised forgetting, CUSUM change detection with a covariance boost).
 
@@ -35,6 +43,7 @@ mass stayed within 2 % and 1 % and the centre of mass within 5 mm of the truth, 
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections.abc import Sequence
@@ -122,15 +131,19 @@ def _sos(rate_hz: float, cutoff_hz: float, order: int) -> _Array:
 
 
 def causal_lowpass(x: npt.ArrayLike, rate_hz: float, cutoff_hz: float = DEFAULT_CUTOFF_HZ,
-                   *, order: int = DEFAULT_ORDER) -> _Array:
-    """Forward-only Butterworth low-pass of one trajectory, started at rest on ``x[0]``.
+                   *, order: int = DEFAULT_ORDER, start: str = "rest") -> _Array:
+    """Forward-only Butterworth low-pass of one trajectory, started at rest on ``x[0]``
+    (``start="rest"``) or from zero (``"zero"``).
 
     The same filter as one pass of :func:`torch_payload.signal.lowpass` (second-order
     sections), without the backward pass: output n depends on inputs 0..n only, at the price
     of a phase lag (group delay at low frequency about :math:`2.61 / (2 \\pi f_c)` for order
     4: 42 ms at 10 Hz). Its state starts at the steady state of a constant ``x[0]``
     (``scipy.signal.sosfilt_zi``), so a recording that starts at rest has no start-up
-    transient.
+    transient. ``start="zero"`` takes the input as zero before ``x[0]``: what parallel
+    filtering needs, since then filtered rows and filtered measurements obey the same
+    linear equation from the first sample, and a first sample that is off (a velocity
+    differentiated across the start) counts once, not as if it had lasted forever.
 
     Args:
         x: (N, ...) samples, time first.
@@ -142,9 +155,12 @@ def causal_lowpass(x: npt.ArrayLike, rate_hz: float, cutoff_hz: float = DEFAULT_
     arr = np.asarray(x, dtype=np.float64)
     if arr.ndim == 0 or len(arr) == 0:
         raise ValueError(f"x: expected (N, ...) with N >= 1, got shape {arr.shape}")
+    if start not in ("rest", "zero"):
+        raise ValueError(f"start: expected 'rest' or 'zero', got {start!r}")
     sos = _sos(rate_hz, cutoff_hz, order)
     zi = _sps.sosfilt_zi(sos)  # (sections, 2) for a unit step
-    zi = zi.reshape(zi.shape + (1,) * (arr.ndim - 1)) * arr[0]
+    zi = zi.reshape(zi.shape + (1,) * (arr.ndim - 1)) * (arr[0] if start == "rest"
+                                                         else np.zeros_like(arr[0]))
     out: _Array = _sps.sosfilt(sos, arr, axis=0, zi=zi)[0]
     return out
 
@@ -185,9 +201,11 @@ class StreamingLowpass:
     """
 
     def __init__(self, n_channels: int, rate_hz: float, cutoff_hz: float = DEFAULT_CUTOFF_HZ,
-                 *, order: int = DEFAULT_ORDER) -> None:
+                 *, order: int = DEFAULT_ORDER, start: str = "rest") -> None:
+        if start not in ("rest", "zero"):
+            raise ValueError(f"start: expected 'rest' or 'zero', got {start!r}")
         self._sos = _sos(rate_hz, cutoff_hz, order)
-        self._zi_unit = _sps.sosfilt_zi(self._sos)
+        self._zi_unit = _sps.sosfilt_zi(self._sos) * (1.0 if start == "rest" else 0.0)
         self._z = np.zeros((len(self._sos), 2, int(n_channels)))
         self._started = False
 
@@ -213,6 +231,8 @@ class OnlineSignals:
     ``t`` (N,) [s] when the sample is available; ``q, qd, qdd, effort, wrench`` (N, 6), the
     state they describe (one sample earlier when filtered, see the module docstring);
     ``trajectory_id`` (N,); ``index`` (N,) the row of the dataset frame it came from.
+    With ``pending_cutoff_hz`` set (parallel filtering), the signals are unfiltered and the
+    rows built from them still need :meth:`filter_rows`.
     """
 
     t: _Array
@@ -223,14 +243,50 @@ class OnlineSignals:
     wrench: _Array
     trajectory_id: npt.NDArray[np.int64]
     index: npt.NDArray[np.int64]
+    rate_hz: float = 0.0
+    pending_cutoff_hz: float | None = None
+    order: int = DEFAULT_ORDER
+
+    def filter_rows(self, x: npt.ArrayLike) -> _Array:
+        """The pending causal low-pass, per trajectory along axis 0 of ``x`` (N, ...)
+        (identity when nothing is pending): what a :class:`StreamingLowpass` over the
+        flattened rows gives sample by sample."""
+        arr = np.asarray(x, dtype=np.float64)
+        if self.pending_cutoff_hz is None:
+            return arr
+        if len(arr) != len(self.t):
+            raise ValueError(f"x: expected {len(self.t)} rows (one per sample), got "
+                             f"{len(arr)}")
+        out = np.empty_like(arr)
+        tids = self.trajectory_id
+        starts = np.flatnonzero(np.r_[True, tids[1:] != tids[:-1], True])
+        for a, b in itertools.pairwise(starts):
+            part = arr[a:b].copy()
+            # the first sample's qdd was differentiated across the start, from a velocity
+            # before it that nobody measured: that row counts zero
+            part[0] = 0.0
+            out[a:b] = causal_lowpass(part, self.rate_hz, self.pending_cutoff_hz,
+                                      order=self.order, start="zero")
+        return out
 
 
 def causal_preprocess(ds: Dataset, *, cutoff_hz: float | None = DEFAULT_CUTOFF_HZ,
-                      order: int = DEFAULT_ORDER) -> OnlineSignals:
-    """Per trajectory: causal low-pass of q, qd, effort and wrench, qdd from the filtered
-    qd by central differences, all one sample back (module docstring). ``cutoff_hz=None``
-    passes the recorded columns (their qdd included) through unchanged, without delay.
+                      order: int = DEFAULT_ORDER, filtering: str = "regressor"
+                      ) -> OnlineSignals:
+    """Per trajectory, causally: qdd from qd by central differences, all signals one sample
+    back (module docstring), and the low-pass.
+
+    ``filtering="regressor"`` (default, parallel filtering): q, qd, the efforts and the wrench
+    as recorded, the low-pass left pending for the regression rows
+    (:meth:`OnlineSignals.filter_rows`); ``"signals"``: q, qd, effort and wrench low-passed,
+    qdd from the filtered qd. ``cutoff_hz=None`` passes the recorded columns (their qdd
+    included) through unchanged, without delay.
     """
+    from torch_payload.identify import FILTERINGS
+
+    if filtering not in FILTERINGS:
+        raise ValueError(f"--filtering: expected one of {', '.join(FILTERINGS)}, got "
+                         f"{filtering!r}")
     rate = ds.metadata.sample_rate_hz
     h = 1.0 / rate
     parts: dict[str, list[np.ndarray]] = {k: [] for k in (
@@ -249,8 +305,12 @@ def causal_preprocess(ds: Dataset, *, cutoff_hz: float | None = DEFAULT_CUTOFF_H
             if len(t) < 3:
                 raise ValueError(f"data: trajectory {tid} has {len(t)} samples; the causal "
                                  "preprocessing needs at least 3")
-            f = {k: causal_lowpass(cols[k], rate, cutoff_hz, order=order)
-                 for k in ("q", "qd", "effort", "wrench")}
+            if filtering == "signals":
+                f = {k: causal_lowpass(cols[k], rate, cutoff_hz, order=order)
+                     for k in ("q", "qd", "effort", "wrench")}
+            else:
+                _sos(rate, cutoff_hz, order)  # check the cut-off now, not at the rows
+                f = cols
             qd_f = f["qd"]
             # qdd at n-1 from qd at n and n-2 (qd at "-1" is the rest state qd[0])
             prev2 = np.concatenate((qd_f[:1], qd_f[:-2]))
@@ -265,7 +325,8 @@ def causal_preprocess(ds: Dataset, *, cutoff_hz: float | None = DEFAULT_CUTOFF_H
         parts["trajectory_id"].append(np.full(len(t_avail), tid, np.int64))
         parts["index"].append(idx[sel])
     cat = {k: np.concatenate(v) for k, v in parts.items()}
-    return OnlineSignals(**cat)
+    pending = cutoff_hz if filtering == "regressor" else None
+    return OnlineSignals(**cat, rate_hz=rate, pending_cutoff_hz=pending, order=order)
 
 
 # ====================================================================== calibration
@@ -275,9 +336,11 @@ class Calibration:
 
     ``phi_gripper``: the gripper's body about the MF (F/T route; subtracted from the
     wrench). ``wrench_noise_std`` (6,) [N, N m] and ``effort_noise_std`` (6,) [N m]:
-    residual std per row. ``friction`` / ``friction_std`` (12,): the joints' viscous and
-    Coulomb coefficients and their std (effort route prior), or None. ``source`` says where
-    phi_gripper came from (``"calibration"``, ``"given"``).
+    residual std per row of the online preprocessing (``filtering`` at ``cutoff_hz``).
+    ``friction`` / ``friction_std`` (12,): the joints' viscous and Coulomb coefficients and
+    their std (effort route prior), or None; ``coulomb_velocity`` the smoothing v_c [rad/s]
+    of the Coulomb term they go with (0: sign). ``source`` says where phi_gripper came from
+    (``"calibration"``, ``"given"``).
     """
 
     phi_gripper: InertialParameters | None
@@ -289,9 +352,14 @@ class Calibration:
     #: (10, 10) covariance of phi_gripper (the batch fit's, Newey–West), or None: added to
     #: the reported covariance of a payload estimated as effective minus gripper
     phi_gripper_covariance: tuple[tuple[float, ...], ...] | None = None
-    #: the zero-phase low-pass cut-off [Hz] of the fits that gave the noise std (None:
-    #: unfiltered), for :func:`filter_variance_inflation`
+    #: the low-pass cut-off [Hz] of the fits that gave the noise std (None: unfiltered),
+    #: for :func:`filter_variance_inflation`
     cutoff_hz: float | None = DEFAULT_CUTOFF_HZ
+    #: the online preprocessing those noise std belong to: ``"regressor"`` (causal parallel
+    #: filtering, the residuals of the online rows) or ``"signals"`` (zero-phase filtered
+    #: signals, the older way)
+    filtering: str = "regressor"
+    coulomb_velocity: float = 0.0
 
 
 def calibrate(
@@ -302,17 +370,32 @@ def calibrate(
     sensor_frame: str = "ft_frame",
     cutoff_hz: float | None = DEFAULT_CUTOFF_HZ,
     effort: bool = True,
+    filtering: str = "regressor",
 ) -> Calibration:
-    """Batch calibration on a gripper-only recording (offline, zero-phase filtering).
+    """Batch calibration on a gripper-only recording.
 
-    F/T route: :func:`torch_payload.identify.identify_payload` on the recording gives the
-    gripper's phi (the effective body there) and the wrench residual std. Effort route
-    (``effort=True``): ``effort - RobotDynamics.joint_torques(friction=False)`` regressed
-    on the friction regressor by least squares gives the friction coefficients, their std
-    and the effort residual std per joint.
+    The gripper's phi and its covariance: :func:`torch_payload.identify.identify_payload`
+    (zero-phase, offline: the best batch estimate). The noise std that weighs the online
+    rows and scales the change detector, and the effort route's friction prior, come from
+    a batch fit of the rows the online estimator will see (``filtering``):
+
+    ``"regressor"`` (default): the causal parallel filtering of :func:`run_online`. F/T:
+    the effective body plus six offsets fitted to those rows, their residual std per row.
+    Efforts (``effort=True``): ``effort - RobotDynamics.joint_torques(friction=False)``
+    against the friction regressor, for each Coulomb smoothing of
+    :data:`torch_payload.identify.COULOMB_VELOCITY_CANDIDATES` (the one with the smallest
+    residual is kept); the residual std per joint over the moving samples, and the
+    coefficients' std (least squares with those weights, times the causal filter's
+    :func:`filter_variance_inflation`).
+    ``"signals"``: the older way, zero-phase filtered signals and sign(qd).
     """
-    from torch_payload.identify import identify_payload, preprocess
-    from torch_payload.kinematics import RobotDynamics
+    from torch_payload.identify import (
+        COULOMB_VELOCITY_CANDIDATES,
+        _robot_dynamics,
+        _sensor_kinematics,
+        identify_payload,
+        preprocess,
+    )
 
     ds = _as_dataset(calibration, "calibration")
     text = _robot_text(robot)
@@ -320,35 +403,106 @@ def calibrate(
     ident = identify_payload(ds, robot=robot, base_frame=base_frame, sensor_frame=sensor_frame,
                              cutoff_hz=cutoff_hz)
     res = ident.result
-    # The noise std weights the online rows and scales the change detector. Parallel
-    # filtering (the batch default) fits noise-free data exactly, so its residuals say
-    # nothing about what the online estimator sees on causally filtered signals; the
-    # residual of the filtered-signals fit (model error of differentiating qd included,
-    # as online) is that scale.
-    noise = identify_payload(ds, robot=robot, base_frame=base_frame,
-                             sensor_frame=sensor_frame, cutoff_hz=cutoff_hz,
-                             filtering="signals").result.noise_std
     fr = fr_std = e_std = None
-    if effort:
-        dyn = RobotDynamics(text, base_frame, sensor_frame)
-        sig = preprocess(ds, cutoff_hz=cutoff_hz)
-        F = dyn.friction_regressor(sig.qd)  # (N, 6, 12)
-        r = sig.effort - dyn.joint_torques(sig.q, sig.qd, sig.qdd, friction=False)
-        A, b = F.reshape(-1, F.shape[-1]), r.reshape(-1)
-        theta = torch.linalg.lstsq(A, b[:, None]).solution[:, 0]
-        res_e = (b - A @ theta).reshape(r.shape)
-        var = (res_e**2).mean(0)  # (6,) per joint
-        w = 1.0 / var.clamp_min(1e-12)
-        Aw = A * w.repeat(len(r))[:, None].sqrt()
-        cov = torch.linalg.inv(Aw.T @ Aw)
-        fr = tuple(theta.tolist())
-        fr_std = tuple(cov.diagonal().clamp_min(0).sqrt().tolist())
-        e_std = tuple(var.sqrt().tolist())
+    vc_best = 0.0
+    if filtering == "signals":
+        # the residual of the filtered-signals fit (model error of differentiating qd
+        # included, as online with filtered signals) is that scale
+        noise = identify_payload(ds, robot=robot, base_frame=base_frame,
+                                 sensor_frame=sensor_frame, cutoff_hz=cutoff_hz,
+                                 filtering="signals").result.noise_std[:6].tolist()
+        if effort:
+            dyn = _robot_dynamics(text, base_frame, sensor_frame)
+            sig = preprocess(ds, cutoff_hz=cutoff_hz)
+            F = dyn.friction_regressor(sig.qd)  # (N, 6, 12)
+            r = sig.effort - dyn.joint_torques(sig.q, sig.qd, sig.qdd, friction=False)
+            theta, e_var, cov = _weighted_fit(F.numpy(), r.numpy(), np.ones(r.shape))
+            fr, fr_std = tuple(theta.tolist()), tuple(np.sqrt(np.diag(cov)).tolist())
+            e_std = tuple(np.sqrt(e_var).tolist())
+    else:
+        sig_c = causal_preprocess(ds, cutoff_hz=cutoff_hz, filtering=filtering)
+        A, y = _wrench_stream_rows(_sensor_kinematics(text, base_frame, sensor_frame), sig_c,
+                                   None)
+        _, w_var, _ = _weighted_fit(A, y, np.ones(y.shape))
+        noise = np.sqrt(w_var).tolist()
+        if effort:
+            dyn = _robot_dynamics(text, base_frame, sensor_frame)
+            inflation = filter_variance_inflation(ds.metadata.sample_rate_hz, cutoff_hz)
+            best: tuple[float, float, _Array, _Array, _Array] | None = None
+            for vc in COULOMB_VELOCITY_CANDIDATES:
+                A, y, moving = _effort_stream_rows(dyn, sig_c, vc, payload=False)
+                theta, e_var, cov = _weighted_fit(A, y, moving)
+                rss = float((e_var * moving.sum(0)).sum())
+                if best is None or rss < best[0]:
+                    best = (rss, vc, theta, e_var, cov)
+            assert best is not None
+            _, vc_best, theta, e_var, cov = best
+            fr = tuple(theta.tolist())
+            fr_std = tuple(np.sqrt(np.diag(cov) * inflation).tolist())
+            e_std = tuple(np.sqrt(e_var).tolist())
     return Calibration(phi_gripper=res.parameters,
-                       wrench_noise_std=tuple(noise[:6].tolist()),
+                       wrench_noise_std=tuple(noise),
                        effort_noise_std=e_std, friction=fr, friction_std=fr_std,
                        phi_gripper_covariance=tuple(map(tuple, res.covariance[:10, :10].tolist())),
-                       cutoff_hz=cutoff_hz)
+                       cutoff_hz=cutoff_hz, filtering=filtering, coulomb_velocity=vc_best)
+
+
+def _weighted_fit(A: _Array, y: _Array, counted: _Array) -> tuple[_Array, _Array, _Array]:
+    """Least squares of rows ``A`` (N, n, p) against ``y`` (N, n), in two passes: unweighted,
+    then weighted by each row kind's residual variance over the ``counted`` (N, n) samples.
+
+    Returns:
+        the estimate (p,), the residual variance per row kind (n,) and the weighted fit's
+        covariance (p, p) (independent samples assumed).
+    """
+    counted = np.asarray(counted, dtype=np.float64)
+    n_rows = np.maximum(counted.sum(0), 1.0)
+    Af, yf = A.reshape(-1, A.shape[-1]), y.reshape(-1)
+    theta = np.linalg.lstsq(Af, yf, rcond=None)[0]
+    var = np.maximum(((y - A @ theta) ** 2 * counted).sum(0) / n_rows, 1e-24)
+    w = np.sqrt(np.broadcast_to(1.0 / var, y.shape)).reshape(-1)
+    theta = np.linalg.lstsq(Af * w[:, None], yf * w, rcond=None)[0]
+    var = np.maximum(((y - A @ theta) ** 2 * counted).sum(0) / n_rows, 1e-24)
+    Aw = (A / np.sqrt(var)[None, :, None]).reshape(-1, A.shape[-1])
+    cov = np.linalg.pinv(Aw.T @ Aw)
+    return theta, var, cov
+
+
+def _wrench_stream_rows(kin: Any, sig: OnlineSignals, phi_g: torch.Tensor | None
+                        ) -> tuple[_Array, _Array]:
+    """The F/T route's rows (N, 6, 16): the Newton–Euler regressor of the measurement frame
+    and six offsets, against the wrench minus the gripper's (when ``phi_g`` is given),
+    both through the pending row filter."""
+    from torch_payload.rigid_body import regressor
+
+    s = kin(*(torch.from_numpy(v) for v in (sig.q, sig.qd, sig.qdd)))
+    Y = regressor(s.w, s.al, s.a, s.g)  # (N, 6, 10)
+    y = torch.from_numpy(sig.wrench)
+    if phi_g is not None:
+        y = y - Y @ phi_g
+    A = np.concatenate((Y.numpy(), np.broadcast_to(np.eye(6), (len(y), 6, 6))), -1)
+    return (np.ascontiguousarray(sig.filter_rows(A)),
+            np.ascontiguousarray(sig.filter_rows(y.numpy())))
+
+
+def _effort_stream_rows(dyn: Any, sig: OnlineSignals, coulomb_velocity: float, *,
+                        payload: bool = True) -> tuple[_Array, _Array, _Array]:
+    """The effort route's rows (N, 6, 10 + 12) (payload and friction columns; friction only
+    with ``payload=False``), against the efforts minus the URDF's torques, with a joint's
+    row zero while it is slower than :data:`EFFORT_MIN_SPEED`, both through the pending
+    row filter (a weight applied to both sides before a linear filter keeps the equation).
+
+    Returns:
+        rows, measurements, and the (N, 6) 0/1 mask of the samples that counted.
+    """
+    q, qd, qdd = (torch.from_numpy(v) for v in (sig.q, sig.qd, sig.qdd))
+    F = dyn.friction_regressor(qd, coulomb_velocity=coulomb_velocity)
+    A = torch.cat((dyn.payload_regressor(q, qd, qdd), F), -1) if payload else F
+    y = torch.from_numpy(sig.effort) - dyn.joint_torques(q, qd, qdd, friction=False)
+    moving = (qd.abs() >= EFFORT_MIN_SPEED).to(torch.float64)  # rows the model explains
+    A, y = A * moving[..., None], y * moving
+    return (np.ascontiguousarray(sig.filter_rows(A.numpy())),
+            np.ascontiguousarray(sig.filter_rows(y.numpy())), moving.numpy())
 
 
 # ====================================================================== payload swaps
@@ -505,6 +659,34 @@ class OnlineRun:
             out["estimate"] = self.estimate.tolist()
         return out
 
+    def running(self, every_s: float = 1.0) -> str:
+        """The running estimate, one line per ``every_s`` seconds of stream time (the first
+        update at or after each multiple), alarms marked: what a controller printing its
+        estimate as it moves would show.
+
+        Raises:
+            ValueError: for ``every_s <= 0``.
+        """
+        if not every_s > 0:
+            raise ValueError(f"--every: expected > 0 s, got {every_s}")
+        marks = np.arange(0.0, float(self.t[-1]) + 1e-9, every_s)
+        idx = np.unique(np.searchsorted(self.t, marks - 1e-9))
+        idx = idx[idx < len(self.t)]
+        mass, com = self.mass(), self.com()
+        lines = [f"{'t [s]':>8} {'mass [kg]':>10} {'std':>8} {'com x, y, z [mm] (MF)':>26}"]
+        alarms = np.asarray(self.alarms)
+        prev_t = -math.inf
+        for i in idx:
+            t = float(self.t[i])
+            c = com[i] * 1e3
+            flag = ("  <- payload change detected"
+                    if alarms.size and ((alarms > prev_t) & (alarms <= t)).any() else "")
+            com_s = ("" if not np.isfinite(c).all() else
+                     f"{c[0]:8.1f} {c[1]:8.1f} {c[2]:8.1f}")
+            lines.append(f"{t:8.2f} {mass[i]:10.4f} {self.std[i, 0]:8.4f} {com_s:>26}{flag}")
+            prev_t = t
+        return "\n".join(lines)
+
     def summary(self) -> str:
         """A few readable lines: the final body, convergence and detections."""
         fin = self.final
@@ -563,6 +745,7 @@ def run_online(
     noise_std: Sequence[float] | None = None,
     prior_std: Sequence[float] | None = None,
     detector: ChangeDetector | None = None,
+    filtering: str = "regressor",
 ) -> OnlineRun:
     """Run the online estimator over one or more recordings, sample by sample.
 
@@ -586,15 +769,22 @@ def run_online(
         prior_std: prior std of the unknowns (default :data:`~torch_payload.rigid_body.
             online.WRENCH_PRIOR_STD` / the calibration's friction std).
         detector: a configured :class:`ChangeDetector` (default one at the data's rate).
+        filtering: ``"regressor"`` (default): causal parallel filtering, the rows built
+            from the recorded signals and then low-passed with the measurements (exact on
+            noise-free data, whatever the cut-off); ``"signals"``: the signals low-passed
+            first (the older way; the filter does not commute with the model's
+            nonlinearity, sign(qd) above all). See :func:`causal_preprocess`.
 
     Returns:
         :class:`OnlineRun`.
     """
-    from torch_payload.kinematics import RobotDynamics, SensorKinematics
-    from torch_payload.rigid_body import regressor
+    from torch_payload.identify import FILTERINGS, _robot_dynamics, _sensor_kinematics
 
     if source not in SOURCES:
         raise ValueError(f"--source: expected one of {', '.join(SOURCES)}, got {source!r}")
+    if filtering not in FILTERINGS:
+        raise ValueError(f"--filtering: expected one of {', '.join(FILTERINGS)}, got "
+                         f"{filtering!r}")
     items = [data] if isinstance(data, Dataset | str | Path) else list(data)
     if not items:
         raise ValueError("data: expected at least one recording, got none")
@@ -610,10 +800,17 @@ def run_online(
     cal: Calibration | None
     if isinstance(calibration, Calibration):
         cal = calibration
+        uses_cal_noise = noise_std is None or source == "effort"
+        if uses_cal_noise and (cal.filtering, cal.cutoff_hz) != (filtering, cutoff_hz):
+            raise ValueError(
+                f"calibration: made for filtering={cal.filtering!r} at {cal.cutoff_hz} Hz, "
+                f"but this run uses filtering={filtering!r} at {cutoff_hz} Hz; its noise "
+                "std and friction belong to its own preprocessing: calibrate() with the "
+                "run's settings, or pass noise_std")
     elif calibration is not None:
         cal = calibrate(calibration, robot=robot, base_frame=base_frame,
                         sensor_frame=sensor_frame, cutoff_hz=cutoff_hz,
-                        effort=source == "effort")
+                        effort=source == "effort", filtering=filtering)
     else:
         cal = None
     gripper = phi_gripper if phi_gripper is not None else (None if cal is None
@@ -626,6 +823,7 @@ def run_online(
     det = detector if detector is not None else (ChangeDetector(6, rate) if detect else None)
 
     cal_cutoff = None if cal is None else cal.cutoff_hz
+    cal_zero_phase = cal is not None and cal.filtering == "signals"
     if source == "wrench":
         noise_from_calibration = (noise_std is None and cal is not None
                                   and bool(cal.wrench_noise_std))
@@ -637,11 +835,11 @@ def run_online(
                                prior_std=prior_std, detector=det)
         # the analytic Jdot qd (tested equal to forward-mode AD to 1e-12): 10x faster for
         # one sample, what a controller loop would call
-        kin = SensorKinematics(text, base_frame, sensor_frame, jdot="analytic")
+        kin = _sensor_kinematics(text, base_frame, sensor_frame)
         phi_g = None if gripper is None else gripper.phi.to(torch.float64)
     else:
         assert cal is not None and cal.friction is not None and cal.friction_std is not None
-        dyn = RobotDynamics(text, base_frame, sensor_frame)
+        dyn = _robot_dynamics(text, base_frame, sensor_frame)
         noise_from_calibration = noise_std is None
         ns = noise_std if noise_std is not None else cal.effort_noise_std
         assert ns is not None
@@ -652,9 +850,11 @@ def run_online(
                      "joints' friction as unknowns, their prior from the calibration; joints "
                      f"slower than {EFFORT_MIN_SPEED:g} rad/s give no row")
     if cutoff_hz is not None:
+        what = ("of the regression rows and the measurements alike (parallel filtering)"
+                if filtering == "regressor" else "of the signals")
         notes.append(f"causal {DEFAULT_ORDER}th-order Butterworth low-pass at {cutoff_hz:g} Hz "
-                     "(not the zero-phase filter of the batch identification): estimates lag "
-                     "the motion by the filter delay plus one sample")
+                     f"{what}, not the zero-phase filter of the batch identification: "
+                     "estimates lag the motion by the filter delay plus one sample")
 
     # ---- build the stream: rows, measurements, truth segments
     A_parts: list[np.ndarray] = []
@@ -664,22 +864,12 @@ def run_online(
     swaps: list[float] = []
     offset = 0.0
     for k_ds, ds in enumerate(datasets):
-        sig = causal_preprocess(ds, cutoff_hz=cutoff_hz)
-        q, qd, qdd = (torch.from_numpy(v) for v in (sig.q, sig.qd, sig.qdd))
+        sig = causal_preprocess(ds, cutoff_hz=cutoff_hz, filtering=filtering)
         if source == "wrench":
-            s = kin(q, qd, qdd)
-            Y = regressor(s.w, s.al, s.a, s.g)  # (N, 6, 10)
-            y = torch.from_numpy(sig.wrench)
-            if phi_g is not None:
-                y = y - Y @ phi_g
-            eye = torch.eye(6, dtype=torch.float64).expand(len(y), 6, 6)
-            A = torch.cat((Y, eye), -1)
+            A, y = _wrench_stream_rows(kin, sig, phi_g)
         else:
-            A = torch.cat((dyn.payload_regressor(q, qd, qdd), dyn.friction_regressor(qd)), -1)
-            y = torch.from_numpy(sig.effort) - dyn.joint_torques(q, qd, qdd, friction=False)
-            moving = qd.abs() >= EFFORT_MIN_SPEED  # (N, 6): rows the friction model explains
-            A = A * moving[..., None]
-            y = y * moving
+            assert cal is not None  # checked above: the effort source needs one
+            A, y, _ = _effort_stream_rows(dyn, sig, cal.coulomb_velocity)
         # stream time: trajectories and recordings back to back, one sample apart
         t = np.empty_like(sig.t)
         tids = sig.trajectory_id
@@ -688,8 +878,8 @@ def run_online(
             ts = sig.t[sel]
             t[sel] = offset + (ts - ts[0])
             offset = float(t[sel][-1]) + 1.0 / rate
-        A_parts.append(A.numpy())
-        y_parts.append(y.numpy())
+        A_parts.append(A)
+        y_parts.append(y)
         t_parts.append(t)
         t_first, t_last = float(t[0]), offset
         segs = _segments(ds, body, gripper, sig, t)
@@ -714,9 +904,21 @@ def run_online(
     onsets: list[float] = []
     clock = time.perf_counter_ns
     update = est.update
+    # A new recording may be a new session of the sensor too (the simulator draws the F/T
+    # offsets per recording; a real sensor may have been re-zeroed in between): the first
+    # alarm after a recording starts reopens the offsets as well as the body.
+    starts = np.cumsum([len(a) for a in A_parts])[:-1]
+    offset_cols = list(range(10, 16)) if source == "wrench" else []
+    window = round(DETECTION_WINDOW_S * rate)
+    session_open_until = -1
     for i in range(n):
+        if offset_cols and i in starts:
+            session_open_until = i + window
         t0 = clock()
         changed = update(A_all[i], y_all[i])
+        if changed and i <= session_open_until:
+            est.boost(columns=offset_cols)
+            session_open_until = -1
         upd[i] = (clock() - t0) * 1e-3
         estimate[i] = est.estimate_numpy
         std[i] = np.sqrt(np.clip(np.diagonal(est.covariance_numpy()), 0, None))
@@ -726,9 +928,9 @@ def run_online(
             onsets.append(float(t_all[min(det.last_event.onset, n - 1)]))
 
     if noise_from_calibration:
-        # the weights are the std of zero-phase filtered residuals (calibrate()): see
+        # the weights are the std of filtered residuals (calibrate()): see
         # filter_variance_inflation; a user's noise_std is taken as raw sensor noise
-        std *= math.sqrt(filter_variance_inflation(rate, cal_cutoff, zero_phase=True))
+        std *= math.sqrt(filter_variance_inflation(rate, cal_cutoff, zero_phase=cal_zero_phase))
     if (source == "wrench" and gripper is not None and cal is not None and phi_gripper is None
             and cal.phi_gripper_covariance is not None):
         var_g = np.diagonal(np.asarray(cal.phi_gripper_covariance, dtype=np.float64))

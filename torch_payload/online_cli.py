@@ -44,12 +44,14 @@ def run_identify_online(args: argparse.Namespace) -> int:
             source=args.source, method=args.method,
             memory_s=math.inf if args.memory <= 0 else args.memory, detect=not args.no_detect,
             robot=args.robot, base_frame=args.base_frame, sensor_frame=args.sensor_frame,
-            cutoff_hz=None if args.no_filter else args.cutoff)
+            cutoff_hz=None if args.no_filter else args.cutoff, filtering=args.filtering)
     except _errors() as err:
         return _fail("identify-online", err)
     if args.json:
         print(json.dumps(run.to_dict(history=args.history)))
     else:
+        if args.every > 0:
+            print(run.running(args.every))
         print(run.summary())
     return 0
 
@@ -96,7 +98,13 @@ def add_parsers(subparsers: Any) -> None:
     p.add_argument("--cutoff", type=float, default=cutoff,
                    help=f"causal low-pass cut-off [Hz] (default {cutoff:g})")
     p.add_argument("--no-filter", action="store_true", help="use the recorded signals as they are")
+    p.add_argument("--filtering", default="regressor", choices=("regressor", "signals"),
+                   help="regressor (default): causal parallel filtering of the rows and the "
+                        "measurements; signals: low-pass the signals first (the older way)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--every", type=float, default=1.0,
+                   help="print the running estimate every this many seconds (default 1; "
+                        "0: only the summary at the end)")
     p.add_argument("--history", action="store_true",
                    help="with --json: include the running estimate")
     p.set_defaults(func=run_identify_online)

@@ -164,17 +164,25 @@ def _cost(cal: Calibration, data: Path, repeats: int) -> dict[str, Any]:
             regressor(st.w, st.al, st.a, st.g)
             times.append(time.perf_counter() - t0)
         out[key] = statistics.median(times) * 1e6
-    # the effort route's per-sample physics (URDF torques and the payload's J^T Y rows)
-    from torch_payload.kinematics import RobotDynamics
+    # the effort route's per-sample physics (URDF torques and the payload's J^T Y rows):
+    # the one-pass ChainDynamics the driver uses, and the link-by-link reference
+    from torch_payload.kinematics import ChainDynamics, RobotDynamics
 
     dyn = RobotDynamics(default_urdf_path().read_text())
-    times = []
-    for _ in range(10):
-        t0 = time.perf_counter()
-        dyn.joint_torques(q, qd, qdd, friction=False)
-        dyn.payload_regressor(q, qd, qdd)
-        times.append(time.perf_counter() - t0)
-    out["effort_physics_one_sample_us"] = statistics.median(times) * 1e6
+    chain = ChainDynamics(6, default_urdf_path().read_text())
+    for key, fn, n_rep in (
+            ("effort_physics_one_sample_us",
+             lambda: (chain.effort_terms(q, qd, qdd), dyn.friction_regressor(qd)), 400),
+            ("effort_physics_link_by_link_one_sample_us",
+             lambda: (dyn.joint_torques(q, qd, qdd, friction=False),
+                      dyn.payload_regressor(q, qd, qdd)), 20)):
+        fn()
+        times = []
+        for _ in range(n_rep):
+            t0 = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - t0)
+        out[key] = statistics.median(times) * 1e6
     # parallel filtering on a robot: one StreamingLowpass step over a sample's rows and
     # measurements (F/T: 6 x 16 + 6 channels; efforts: 6 x 22 + 6)
     from torch_payload.online import StreamingLowpass
@@ -449,14 +457,15 @@ def _table(r: dict[str, Any]) -> str:
               " with the analytic Jdot qd (`SensorKinematics(jdot=\"analytic\")`, what the"
               " driver uses) and"
               f" {c['torch_kinematics_one_sample_us'] / 1e3:.1f} ms with forward-mode AD; the"
-              " effort route's per-sample physics (`RobotDynamics.joint_torques` +"
-              " `payload_regressor`, one kinematics per link) takes"
-              f" {c.get('effort_physics_one_sample_us', float('nan')) / 1e3:.1f} ms (analytic"
-              " Jdot qd on every link), within a CB3 controller's 8 ms cycle but not an"
-              " e-Series' 2 ms (the GP prior's one-pass RNEA, `models.RigidBodyPrior`, does"
-              " the torques in ~0.4 ms; the effort route does not use it yet). The driver runs"
-              " them vectorised over the recording (causal per sample, so the numbers are what a"
-              " loop would give).", "",
+              " effort route's per-sample physics (the URDF's torques and the payload rows in"
+              " one recursive Newton–Euler pass, `kinematics.ChainDynamics.effort_terms`, plus"
+              " the friction rows) takes"
+              f" {c.get('effort_physics_one_sample_us', float('nan')) / 1e3:.2f} ms, against"
+              f" {c.get('effort_physics_link_by_link_one_sample_us', float('nan')) / 1e3:.1f}"
+              " ms for the link-by-link reference (`RobotDynamics`, one kinematics per link;"
+              " tested equal to 1e-10): within a CB3 controller's 8 ms cycle and an e-Series'"
+              " 2 ms. The driver runs them vectorised over the recording (causal per sample,"
+              " so the numbers are what a loop would give).", "",
               "Payload change, spliced at 10 s into one motion (two recordings with the same"
               " seed and motion, `online.swap_payload`): delay from the change to the alarm,"
               " then seconds after the change until the estimate stayed within the tolerance"

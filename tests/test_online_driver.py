@@ -117,6 +117,34 @@ def test_parallel_filtering_keeps_the_equation_on_noise_free_data(rec: dict[str,
     assert par["final_com_error_mm"] < sig["final_com_error_mm"] / 2, (par, sig)
 
 
+def test_recursive_estimate_with_parallel_filtering_is_the_batch_estimate_of_its_rows(
+        rec: dict[str, Path]) -> None:
+    """The default preprocessing (causal parallel filtering at 10 Hz): after the last sample,
+    with no forgetting and a weak prior, the recursion equals batch weighted least squares
+    of the same filtered rows (built here from the signals with the library's regressor and
+    filtered by a plain scipy filter started from zero, the first row zero)."""
+    from scipy import signal as sps
+
+    ds = read_dataset(rec["box"])
+    phi_g = InertialParameters(torch.tensor(ds.metadata.phi_gripper, dtype=torch.float64))
+    sigma = [0.1, 0.1, 0.1, 0.005, 0.005, 0.005]
+    run = run_online(ds, phi_gripper=phi_g, memory_s=math.inf, detect=False, noise_std=sigma,
+                     prior_std=[1e4] * 16)
+    sig = causal_preprocess(ds)
+    kin = SensorKinematics(default_urdf_path().read_text())
+    s = kin(*(torch.from_numpy(v) for v in (sig.q, sig.qd, sig.qdd)))
+    Y = regressor(s.w, s.al, s.a, s.g)
+    A = with_offsets(Y).numpy()
+    y = (torch.from_numpy(sig.wrench) - Y @ phi_g.phi).numpy()
+    sos = sps.butter(4, DEFAULT_CUTOFF_HZ, fs=ds.metadata.sample_rate_hz, output="sos")
+    A[0], y[0] = 0.0, 0.0
+    Af, yf = sps.sosfilt(sos, A, axis=0), sps.sosfilt(sos, y, axis=0)
+    batch = solve_ols(torch.from_numpy(Af), torch.from_numpy(yf),
+                      weights=1 / torch.tensor(sigma) ** 2)
+    torch.testing.assert_close(torch.from_numpy(run.estimate[-1]), batch.estimate,
+                               rtol=1e-7, atol=1e-9)
+
+
 def test_row_filter_is_the_streaming_filter_from_zero(rec: dict[str, Path]) -> None:
     """What OnlineSignals.filter_rows does to the stream's rows (vectorised) is what a
     StreamingLowpass started from zero does sample by sample, the first row counted zero."""

@@ -29,9 +29,10 @@ What happens per sample (:func:`run_online`):
 2. Rows: the F/T route (``source="wrench"``): the Newton–Euler regressor of the measurement
    frame plus six constant F/T offsets, against the wrench minus the calibrated gripper's
    (``phi_gripper`` from a batch calibration, :func:`calibrate`); the effort route
-   (``source="effort"``): ``RobotDynamics.payload_regressor`` plus the friction regressor
+   (``source="effort"``): the payload's joint-torque regressor plus the friction regressor
    (with the calibration's Coulomb smoothing), against the efforts minus the URDF model's
-   torques, with the friction's prior from the calibration.
+   torques, with the friction's prior from the calibration; the physics in one recursive
+   Newton–Euler pass (:class:`~torch_payload.kinematics.ChainDynamics`, ~0.5 ms a sample).
 3. One :meth:`~torch_payload.rigid_body.online.RecursiveEstimator.update` (RLS or RTLS,
    stabilised forgetting, CUSUM change detection with a covariance boost).
 
@@ -43,6 +44,7 @@ mass stayed within 2 % and 1 % and the centre of mass within 5 mm of the truth, 
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 import time
@@ -427,10 +429,11 @@ def calibrate(
         noise = np.sqrt(w_var).tolist()
         if effort:
             dyn = _robot_dynamics(text, base_frame, sensor_frame)
+            chain = _chain_dynamics(text, base_frame, sensor_frame)
             inflation = filter_variance_inflation(ds.metadata.sample_rate_hz, cutoff_hz)
             best: tuple[float, float, _Array, _Array, _Array] | None = None
             for vc in COULOMB_VELOCITY_CANDIDATES:
-                A, y, moving = _effort_stream_rows(dyn, sig_c, vc, payload=False)
+                A, y, moving = _effort_stream_rows(dyn, chain, sig_c, vc, payload=False)
                 theta, e_var, cov = _weighted_fit(A, y, moving)
                 rss = float((e_var * moving.sum(0)).sum())
                 if best is None or rss < best[0]:
@@ -485,20 +488,31 @@ def _wrench_stream_rows(kin: Any, sig: OnlineSignals, phi_g: torch.Tensor | None
             np.ascontiguousarray(sig.filter_rows(y.numpy())))
 
 
-def _effort_stream_rows(dyn: Any, sig: OnlineSignals, coulomb_velocity: float, *,
+@functools.lru_cache(maxsize=4)
+def _chain_dynamics(text: str, base: str, sensor: str) -> Any:
+    """The one-pass dynamics (``kinematics.ChainDynamics``), built once per description."""
+    from torch_payload.kinematics import ChainDynamics
+
+    return ChainDynamics(6, text, base_frame=base, sensor_frame=sensor)
+
+
+def _effort_stream_rows(dyn: Any, chain: Any, sig: OnlineSignals, coulomb_velocity: float, *,
                         payload: bool = True) -> tuple[_Array, _Array, _Array]:
     """The effort route's rows (N, 6, 10 + 12) (payload and friction columns; friction only
     with ``payload=False``), against the efforts minus the URDF's torques, with a joint's
     row zero while it is slower than :data:`EFFORT_MIN_SPEED`, both through the pending
     row filter (a weight applied to both sides before a linear filter keeps the equation).
+    The physics is the one-pass ``chain`` (:class:`~torch_payload.kinematics.ChainDynamics`,
+    tested equal to ``dyn``'s link-by-link model): ~0.5 ms per sample instead of ~7.
 
     Returns:
         rows, measurements, and the (N, 6) 0/1 mask of the samples that counted.
     """
     q, qd, qdd = (torch.from_numpy(v) for v in (sig.q, sig.qd, sig.qdd))
     F = dyn.friction_regressor(qd, coulomb_velocity=coulomb_velocity)
-    A = torch.cat((dyn.payload_regressor(q, qd, qdd), F), -1) if payload else F
-    y = torch.from_numpy(sig.effort) - dyn.joint_torques(q, qd, qdd, friction=False)
+    tau, Yp = chain.effort_terms(q, qd, qdd)
+    A = torch.cat((Yp, F), -1) if payload else F
+    y = torch.from_numpy(sig.effort) - tau
     moving = (qd.abs() >= EFFORT_MIN_SPEED).to(torch.float64)  # rows the model explains
     A, y = A * moving[..., None], y * moving
     return (np.ascontiguousarray(sig.filter_rows(A.numpy())),
@@ -840,6 +854,7 @@ def run_online(
     else:
         assert cal is not None and cal.friction is not None and cal.friction_std is not None
         dyn = _robot_dynamics(text, base_frame, sensor_frame)
+        chain = _chain_dynamics(text, base_frame, sensor_frame)
         noise_from_calibration = noise_std is None
         ns = noise_std if noise_std is not None else cal.effort_noise_std
         assert ns is not None
@@ -869,7 +884,7 @@ def run_online(
             A, y = _wrench_stream_rows(kin, sig, phi_g)
         else:
             assert cal is not None  # checked above: the effort source needs one
-            A, y, _ = _effort_stream_rows(dyn, sig, cal.coulomb_velocity)
+            A, y, _ = _effort_stream_rows(dyn, chain, sig, cal.coulomb_velocity)
         # stream time: trajectories and recordings back to back, one sample apart
         t = np.empty_like(sig.t)
         tids = sig.trajectory_id

@@ -37,30 +37,11 @@ GP cannot learn a jump at :math:`\dot q = 0` of a column it sees at 1e-7 rad/s).
 :math:`\tanh(\dot q / v_c)` is the same model for :math:`|\dot q| \gg v_c` and
 ``coulomb_velocity=0`` gives ``sign`` back (then it *is* ``joint_torques``).
 
-**Cost.** ``RobotDynamics.joint_torques`` evaluates one kinematics per link (each with a
-forward-mode AD Jdot) and takes ~40 ms for one sample; a controller needs < 2 ms. This
-module evaluates the same model in one pass of the recursive Newton–Euler algorithm in the
-base frame, with all the chain's constants precomputed (from the URDF, through the
-public :class:`~torch_payload.kinematics.SensorKinematics` /
-:class:`~torch_payload.kinematics.RobotDynamics` API). ``joint_torques`` is its reference
-and the tests check one against the other. With :math:`z_i` the axis of joint :math:`i`
-and :math:`p_i` its frame's origin (base axes), frame :math:`i` moving with
-
-.. math::
-
-    \omega_i = \sum_{k \le i} z_k \dot q_k, \qquad
-    \alpha_i = \sum_{k \le i} \big(z_k \ddot q_k + \omega_{k-1} \times z_k \dot q_k\big),
-
-    a_i - g = -g + \sum_{k \le i} \big(\alpha_{k-1} \times d_k
-              + \omega_{k-1} \times (\omega_{k-1} \times d_k)\big),
-    \quad d_k = p_k - p_{k-1},
-
-each link's wrench :math:`W_l = (f_l, n_l) = Y(\omega_l, \alpha_l, a_l - g)\, \phi_l` (in
-its own axes, then rotated to the base) and
-
-.. math:: \tau_i = z_i \cdot \sum_{l \ge i} \big(n_l + (p_l - p_i) \times f_l\big).
-
-Everything is float64 (DESIGN.md: physics in float64), whatever the GP's dtype.
+**Cost.** ``RobotDynamics.joint_torques`` evaluates one kinematics per link and takes ~7
+ms for one sample; a controller needs < 2 ms. This module evaluates the same model in one
+pass of the recursive Newton–Euler algorithm: it is a
+:class:`~torch_payload.kinematics.ChainDynamics` (the equations are there), checked
+against ``joint_torques``.
 
 ``prior="rigid_body_calibrated"`` is the same physics with the unit-specific numbers fitted
 to the training rows before the GP is (:meth:`RigidBodyPrior.calibrate`): per joint the
@@ -77,13 +58,11 @@ physics the GP was trained against; :class:`RigidBodyPrior` can be made without 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Final, NamedTuple
+from typing import Final
 
 import torch
-from torch import nn
 
 from torch_payload._validation import check_shape
-from torch_payload.constants import GRAVITY
 from torch_payload.datasets import (
     EFFORT_COLUMNS,
     Q_COLUMNS,
@@ -92,7 +71,7 @@ from torch_payload.datasets import (
     WRENCH_COLUMNS,
     robot_hash,
 )
-from torch_payload.kinematics import RobotDynamics, SensorKinematics
+from torch_payload.kinematics.chain import ChainDynamics, urdf_bytes
 from torch_payload.models.features import FeatureSet
 from torch_payload.rigid_body import predict_wrench, regressor
 
@@ -118,18 +97,6 @@ COULOMB_VELOCITY: Final = 1e-2
 _N_JOINTS: Final = len(Q_COLUMNS)
 
 
-class _Chain(NamedTuple):
-    """The chain's state of one batch, base axes: rotations R (B, n, 3, 3), origins P
-    (B, n, 3), joint axes z, angular velocity w, acceleration al and a - g (B, n, 3)."""
-
-    R: torch.Tensor
-    P: torch.Tensor
-    z: torch.Tensor
-    w: torch.Tensor
-    al: torch.Tensor
-    ag: torch.Tensor
-
-
 def check_prior_features(fs: FeatureSet, prior: str) -> None:
     """Refuse a feature set that a prior cannot serve, with the fix.
 
@@ -153,7 +120,7 @@ def check_prior_features(fs: FeatureSet, prior: str) -> None:
     # qdd) are inputs here and cannot be targets too.
 
 
-class RigidBodyPrior(nn.Module):
+class RigidBodyPrior(ChainDynamics):
     """The nominal physics of a feature set's targets, from its ``q, qd, qdd`` inputs.
 
     Args:
@@ -171,26 +138,12 @@ class RigidBodyPrior(nn.Module):
     ``feature_set.inputs``) to ``(*batch, T)`` in the targets' units, float64.
     """
 
-    # The chain, all float64 (n joints): see build().
-    rot_fixed: torch.Tensor  # (n, 3, 3) R_{i-1,i} at q = 0 (parent -> joint-i frame)
-    pos_fixed: torch.Tensor  # (n, 3) joint-i frame origin in its parent's axes [m]
-    axis: torch.Tensor  # (n, 3) joint axis z_i in its own frame, unit
-    axis_cross: torch.Tensor  # (n, 3, 3) [z_i]x
-    axis_cross2: torch.Tensor  # (n, 3, 3) [z_i]x^2
-    rot_mf: torch.Tensor  # (3, 3) last link -> MF
-    pos_mf: torch.Tensor  # (3,) MF origin in the last link's axes [m]
-    phi_links: torch.Tensor  # (n, 10) each moving link (fixed children lumped), own frame
-    phi_gripper: torch.Tensor  # (10,) the body behind the sensor, about the MF origin
-    rotor_inertia: torch.Tensor  # (n,) [kg m^2]
-    damping: torch.Tensor  # (n,) [N m s/rad]
-    friction: torch.Tensor  # (n,) [N m]
-    gravity_base: torch.Tensor  # (3,) [m/s^2]
+    # The chain's buffers (float64) are ChainDynamics'; these are the prior's own.
     coulomb_velocity: torch.Tensor  # () [rad/s]
     q_index: torch.Tensor  # (n,) long, positions of q_1.. in x
     qd_index: torch.Tensor
     qdd_index: torch.Tensor
     target_index: torch.Tensor  # (T,) long, into cat(effort (6), wrench (6))
-    _built: torch.Tensor
 
     def __init__(
         self,
@@ -201,7 +154,7 @@ class RigidBodyPrior(nn.Module):
         sensor_frame: str = "ft_frame",
         coulomb_velocity: float = COULOMB_VELOCITY,
     ) -> None:
-        super().__init__()
+        super().__init__(_N_JOINTS, base_frame=base_frame, sensor_frame=sensor_frame)
         check_prior_features(feature_set, "rigid_body")
         #: what :meth:`calibrate` changed (None until it ran); not in the state_dict, the
         #: buffers it changed are
@@ -209,25 +162,12 @@ class RigidBodyPrior(nn.Module):
         if not coulomb_velocity >= 0:
             raise ValueError(f"coulomb_velocity: expected >= 0 rad/s, got {coulomb_velocity}")
         self.feature_set = feature_set
-        self.base_frame, self.sensor_frame = base_frame, sensor_frame
         self._coulomb_velocity0 = float(coulomb_velocity)
         #: :func:`~torch_payload.datasets.robot_hash` of the URDF it was built from (the
         #: data files' ``robot_hash``); None until built, not in the state_dict.
         self.robot_hash: str | None = None
-        n, f64 = _N_JOINTS, torch.float64
-        eye = torch.eye(3, dtype=f64)
-        for name, value in (
-            ("rot_fixed", eye.expand(n, 3, 3)), ("pos_fixed", torch.zeros(n, 3)),
-            ("axis", torch.zeros(n, 3)), ("axis_cross", torch.zeros(n, 3, 3)),
-            ("axis_cross2", torch.zeros(n, 3, 3)), ("rot_mf", eye), ("pos_mf", torch.zeros(3)),
-            ("phi_links", torch.zeros(n, 10)), ("phi_gripper", torch.zeros(10)),
-            ("rotor_inertia", torch.zeros(n)), ("damping", torch.zeros(n)),
-            ("friction", torch.zeros(n)),
-            # float64 from the start: torch.tensor of Python floats is float32 (9.81 -> 9.8100004)
-            ("gravity_base", torch.tensor([0.0, 0.0, -GRAVITY], dtype=f64)),
-            ("coulomb_velocity", torch.tensor(float(coulomb_velocity), dtype=f64)),
-        ):
-            self.register_buffer(name, value.to(f64).clone())
+        self.register_buffer("coulomb_velocity",
+                             torch.tensor(float(coulomb_velocity), dtype=torch.float64))
         pos = {c: i for i, c in enumerate(feature_set.inputs)}
         for name, cols in (("q_index", Q_COLUMNS), ("qd_index", QD_COLUMNS),
                            ("qdd_index", QDD_COLUMNS)):
@@ -238,14 +178,8 @@ class RigidBodyPrior(nn.Module):
         )
         self._needs_effort = any(c in EFFORT_COLUMNS for c in feature_set.targets)
         self._needs_wrench = any(c in WRENCH_COLUMNS for c in feature_set.targets)
-        self.register_buffer("_built", torch.tensor(False))
         if urdf is not None:
             self.build(urdf)
-
-    @property
-    def built(self) -> bool:
-        """Whether the chain's numbers are set (by :meth:`build` or a loaded state)."""
-        return bool(self._built)
 
     @torch.no_grad()
     def build(
@@ -259,11 +193,8 @@ class RigidBodyPrior(nn.Module):
 
         A rebuild gives the URDF's numbers back: a calibrated prior (:meth:`calibrate`; also one
         loaded from a checkpoint) loses its fitted friction, rotor inertia, v_c and gripper.
-
-        Joint frames, axes and the MF's placement come from the URDF's forward kinematics
-        at ``q = 0`` (each joint frame is its parent's times a fixed transform times the
-        rotation about its axis); inertias, rotor inertia and friction from
-        :class:`~torch_payload.kinematics.RobotDynamics`.
+        The chain itself is read by :meth:`~torch_payload.kinematics.ChainDynamics.
+        build_chain`.
 
         Args:
             urdf: path to the URDF or its XML text.
@@ -271,46 +202,12 @@ class RigidBodyPrior(nn.Module):
                 :attr:`sensor_frame` (kept on the module, and in a checkpoint's record, so
                 that a rebuild gives the same prior); ``None`` keeps them.
         """
-        base = self.base_frame if base_frame is None else base_frame
-        sensor = self.sensor_frame if sensor_frame is None else sensor_frame
-        data = _urdf_bytes(urdf)
-        dyn = RobotDynamics(data, base, sensor)
-        if dyn.n_joints != _N_JOINTS:
-            raise ValueError(
-                f"urdf: the prior needs {_N_JOINTS} joints between {base!r} and"
-                f" {sensor!r} (the data's q_1..q_{_N_JOINTS}), found {dyn.n_joints}"
-            )
-        f64 = torch.float64
-        T_prev = torch.eye(4, dtype=f64)
-        for i, link in enumerate(dyn.link_names):
-            kin = SensorKinematics(data, base, link, dtype=f64)
-            q0 = torch.zeros(i + 1, dtype=f64)
-            R, p = kin.pose(q0)
-            T = _homogeneous(R, p)
-            rel = torch.linalg.solve(T_prev, T)
-            z_base = kin.jacobian_base(q0)[3:, i]
-            z = R.mT @ z_base
-            z = z / torch.linalg.vector_norm(z)
-            K = _cross_matrix(z)
-            self.rot_fixed[i] = rel[:3, :3]
-            self.pos_fixed[i] = rel[:3, 3]
-            self.axis[i], self.axis_cross[i], self.axis_cross2[i] = z, K, K @ K
-            T_prev = T
-        R, p = dyn.sensor_kinematics.pose(torch.zeros(_N_JOINTS, dtype=f64))
-        rel = torch.linalg.solve(T_prev, _homogeneous(R, p))
-        self.rot_mf.copy_(rel[:3, :3])
-        self.pos_mf.copy_(rel[:3, 3])
-        self.phi_links.copy_(dyn.link_inertials.phi)
-        self.phi_gripper.copy_(dyn.phi_behind_sensor().phi)
-        self.rotor_inertia.copy_(dyn.rotor_inertia)
-        self.damping.copy_(dyn.damping)
-        self.friction.copy_(dyn.friction)
+        data = urdf_bytes(urdf)
+        self.build_chain(data, base_frame=base_frame, sensor_frame=sensor_frame)
         # the URDF's physics, whole: a calibration (calibrate()) does not survive a rebuild
         self.coulomb_velocity.fill_(self._coulomb_velocity0)
         self.calibration = None
         self.robot_hash = robot_hash(data)
-        self.base_frame, self.sensor_frame = base, sensor
-        self._built.fill_(True)
         return self
 
     # ------------------------------------------------------------------ physics
@@ -327,78 +224,16 @@ class RigidBodyPrior(nn.Module):
             ``effort: (B, n)`` [N m] (``None`` if no target needs it) and
             ``wrench: (B, 6)`` ``[f (N), tau (N m)]`` in MF axes (likewise).
         """
-        self._check_built()
-        chain = self._chain(q, qd, qdd)
+        chain = self.chain_state(q, qd, qdd)
         effort = wrench = None
         if self._needs_effort:
             vc = self.coulomb_velocity
             coulomb = torch.sign(qd) if float(vc) == 0.0 else torch.tanh(qd / vc)
-            effort = (self._rigid_body_torques(chain) + self.rotor_inertia * qdd
+            effort = (self.chain_torques(chain) + self.rotor_inertia * qdd
                       + self.damping * qd + self.friction * coulomb)
         if self._needs_wrench:
-            wrench = predict_wrench(self.phi_gripper, *self._mf_motion(chain), q.new_zeros(3))
+            wrench = predict_wrench(self.phi_gripper, *self.mf_motion(chain), q.new_zeros(3))
         return effort, wrench
-
-    def _chain(self, q: torch.Tensor, qd: torch.Tensor, qdd: torch.Tensor) -> _Chain:
-        """Poses, axes, w, al and a - g of every joint frame, base axes (module doc)."""
-        cross = torch.linalg.cross
-        B, n = q.shape
-        s, c = torch.sin(q)[..., None, None], torch.cos(q)[..., None, None]
-        eye = torch.eye(3, dtype=q.dtype, device=q.device)
-        # Rodrigues: rotation of each joint about its axis, then the fixed part before it.
-        rel = self.rot_fixed @ (eye + s * self.axis_cross + (1.0 - c) * self.axis_cross2)
-        Rs, ps = [], []
-        R = eye.expand(B, 3, 3)
-        p = q.new_zeros(B, 3)
-        for i in range(n):  # the only sequential part: the poses down the chain
-            p = p + (R @ self.pos_fixed[i, :, None])[..., 0]
-            R = R @ rel[:, i]
-            Rs.append(R)
-            ps.append(p)
-        R_all = torch.stack(Rs, 1)  # (B, n, 3, 3) R_base_i
-        P = torch.stack(ps, 1)  # (B, n, 3) p_base_i
-        z = (R_all @ self.axis[..., None])[..., 0]  # (B, n, 3) axes, base axes
-        wz = z * qd[..., None]
-        w = torch.cumsum(wz, 1)
-        w_prev = w - wz
-        dal = z * qdd[..., None] + cross(w_prev, wz, dim=-1)
-        al = torch.cumsum(dal, 1)
-        al_prev = al - dal
-        d = P - torch.cat((P.new_zeros(B, 1, 3), P[:, :-1]), 1)
-        ag = torch.cumsum(cross(al_prev, d, dim=-1)
-                          + cross(w_prev, cross(w_prev, d, dim=-1), dim=-1), 1) - self.gravity_base
-        return _Chain(R_all, P, z, w, al, ag)
-
-    def _rigid_body_torques(self, ch: _Chain) -> torch.Tensor:
-        """The links' rigid-body joint torques ``(B, n)`` (no rotor, friction)."""
-        cross = torch.linalg.cross
-        Rt = ch.R.mT
-
-        def local(v: torch.Tensor) -> torch.Tensor:
-            return (Rt @ v[..., None])[..., 0]
-
-        zero = ch.w.new_zeros(3)
-        W = predict_wrench(self.phi_links, local(ch.w), local(ch.al), local(ch.ag), zero)
-        f = (ch.R @ W[..., :3, None])[..., 0]
-        m = (ch.R @ W[..., 3:, None])[..., 0] + cross(ch.P, f, dim=-1)
-        F = torch.flip(torch.cumsum(torch.flip(f, (1,)), 1), (1,))  # sum over l >= i
-        M = torch.flip(torch.cumsum(torch.flip(m, (1,)), 1), (1,)) - cross(ch.P, F, dim=-1)
-        return (ch.z * M).sum(-1)
-
-    def _mf_motion(self, ch: _Chain) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """w, al and a - g of the MF in MF axes, each ``(B, 3)``."""
-        cross = torch.linalg.cross
-        R_l = ch.R[:, -1]
-        R_m = R_l @ self.rot_mf
-        dm = (R_l @ self.pos_mf[:, None])[..., 0]
-        w_l, al_l = ch.w[:, -1], ch.al[:, -1]
-        ag_m = ch.ag[:, -1] + cross(al_l, dm, dim=-1) + cross(w_l, cross(w_l, dm, dim=-1), dim=-1)
-        Rmt = R_m.mT
-
-        def mf(v: torch.Tensor) -> torch.Tensor:
-            return (Rmt @ v[..., None])[..., 0]
-
-        return mf(w_l), mf(al_l), mf(ag_m)
 
     @torch.no_grad()
     def calibrate(self, x: torch.Tensor, y: torch.Tensor) -> dict[str, object]:
@@ -447,12 +282,12 @@ class RigidBodyPrior(nn.Module):
         out: dict[str, object] = {}
         targets = list(fs.targets)
         joints = [j for j, c in enumerate(EFFORT_COLUMNS) if c in targets]
-        chain = self._chain(q, qd, qdd)
+        chain = self.chain_state(q, qd, qdd)
         if joints:
             before = {"friction": self.friction.tolist(), "damping": self.damping.tolist(),
                       "rotor_inertia": self.rotor_inertia.tolist(),
                       "coulomb_velocity": float(self.coulomb_velocity)}
-            tau_rb = self._rigid_body_torques(chain)
+            tau_rb = self.chain_torques(chain)
             ycols = torch.stack([y[:, targets.index(EFFORT_COLUMNS[j])] for j in joints], -1)
             r = ycols - tau_rb[:, joints]
             best: tuple[float, float, torch.Tensor] | None = None
@@ -480,7 +315,7 @@ class RigidBodyPrior(nn.Module):
             raise ValueError(f"calibrate: the gripper needs all six wrench columns as targets, "
                              f"the feature set has {wcols}")
         if wcols:
-            w_mf, al_mf, ag_mf = self._mf_motion(chain)
+            w_mf, al_mf, ag_mf = self.mf_motion(chain)
             Y = regressor(w_mf, al_mf, ag_mf, torch.zeros_like(ag_mf))
             yw = torch.stack([y[:, targets.index(c)] for c in WRENCH_COLUMNS], -1)
             res = identify(Y, yw, offsets=True)
@@ -502,36 +337,3 @@ class RigidBodyPrior(nn.Module):
         out = torch.cat((zeros if effort is None else effort, zeros if wrench is None else wrench),
                         -1)
         return out[:, self.target_index].reshape(*batch, self.feature_set.num_tasks)
-
-    def _check_built(self) -> None:
-        if not self.built:
-            raise RuntimeError(
-                "RigidBodyPrior: the chain is not set; build(urdf) it, or load a trained"
-                " state_dict / checkpoint"
-            )
-
-
-def _urdf_bytes(urdf: str | Path | bytes) -> bytes:
-    """The URDF's bytes: ``bytes`` as given, a ``str`` starting with ``<`` as XML, else a path."""
-    if isinstance(urdf, bytes):
-        return urdf
-    if isinstance(urdf, str) and urdf.lstrip().startswith("<"):
-        return urdf.encode()
-    path = Path(urdf)
-    if not path.is_file():
-        raise FileNotFoundError(f"urdf: expected a URDF file or its XML text, found no file at"
-                                f" {str(path)!r}")
-    return path.read_bytes()
-
-
-def _homogeneous(R: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
-    T = torch.eye(4, dtype=R.dtype)
-    T[:3, :3], T[:3, 3] = R, p
-    return T
-
-
-def _cross_matrix(v: torch.Tensor) -> torch.Tensor:
-    x, y, z = v.tolist()
-    return torch.tensor([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]], dtype=v.dtype)
-
-

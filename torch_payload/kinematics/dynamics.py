@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -341,17 +342,24 @@ class RobotDynamics:
         """
         qt, qdt, qddt = self._states(q, qd, qdd)
         p = self._p(qt)
-        n = self.n_joints
         tau = qt.new_zeros(qt.shape)
+        for link, block in self._link_blocks(qt, qdt, qddt, gravity_base):
+            # not in place, so that autograd through the sum works
+            tau = tau + block @ p.phi_links[link.joint]
+        return tau
+
+    def _link_blocks(self, qt: torch.Tensor, qdt: torch.Tensor, qddt: torch.Tensor,
+                     gravity_base: torch.Tensor | ArrayLike | None
+                     ) -> Iterator[tuple[_Link, torch.Tensor]]:
+        """Per moving link, :math:`J_l^T Y_l` ``(*batch, n, 10)``: its kinematics up to its
+        joint ``k`` (``J_l`` in link axes, ``(*batch, 6, k)``), zero rows below ``k``."""
+        n = self.n_joints
         for link in self._links:
             k = link.joint + 1
             s = link.kin(qt[..., :k], qdt[..., :k], qddt[..., :k], gravity_base=gravity_base)
-            J = link.kin.jacobian(qt[..., :k])  # (*batch, 6, k), link axes
-            wrench = regressor(s.w, s.al, s.a, s.g) @ p.phi_links[link.joint]  # (*batch, 6)
-            tau_l = (J.mT @ wrench.unsqueeze(-1)).squeeze(-1)
-            # not in place, so that autograd through the sum works
-            tau = tau + torch.nn.functional.pad(tau_l, (0, n - k))
-        return tau
+            J = link.kin.jacobian(qt[..., :k])
+            Yl = J.mT @ regressor(s.w, s.al, s.a, s.g)  # (*batch, k, 10)
+            yield link, torch.nn.functional.pad(Yl, (0, 0, 0, n - k))
 
     def link_regressor(
         self,
@@ -376,15 +384,7 @@ class RobotDynamics:
             ``(*batch, n, 10 L)``.
         """
         qt, qdt, qddt = self._states(q, qd, qdd)
-        n = self.n_joints
-        blocks = []
-        for link in self._links:
-            k = link.joint + 1
-            s = link.kin(qt[..., :k], qdt[..., :k], qddt[..., :k], gravity_base=gravity_base)
-            J = link.kin.jacobian(qt[..., :k])
-            Yl = J.mT @ regressor(s.w, s.al, s.a, s.g)  # (*batch, k, 10)
-            blocks.append(torch.nn.functional.pad(Yl, (0, 0, 0, n - k)))
-        return torch.cat(blocks, -1)
+        return torch.cat([b for _, b in self._link_blocks(qt, qdt, qddt, gravity_base)], -1)
 
     @property
     def link_regressor_names(self) -> tuple[str, ...]:

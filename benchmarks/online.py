@@ -125,8 +125,11 @@ def _cost(cal: Calibration, data: Path, repeats: int) -> dict[str, Any]:
     assert cal.phi_gripper is not None
     y = (torch.from_numpy(sig.wrench) - Y @ cal.phi_gripper.phi).numpy()
     A = np.concatenate((Y.numpy(), np.broadcast_to(np.eye(6), (len(y), 6, 6))), -1)
-    A = np.ascontiguousarray(A)
+    # the rows the driver feeds: parallel filtering (rows and measurements, from zero)
+    A_f = np.ascontiguousarray(sig.filter_rows(A))
+    y_f = np.ascontiguousarray(sig.filter_rows(y))
     assert cal.wrench_noise_std is not None
+    from torch_payload.online import StreamingLowpass
     out: dict[str, Any] = {}
     clock = time.perf_counter_ns
     for method in ("rls", "rtls"):
@@ -139,13 +142,18 @@ def _cost(cal: Calibration, data: Path, repeats: int) -> dict[str, Any]:
                                        forgetting=forgetting_factor(10.0, 125.0),
                                        detector=ChangeDetector(6, 125.0))
                 buf = np.zeros((6, 16))
+                flat = np.zeros(6 * 17)
+                filt = StreamingLowpass(6 * 17, 125.0, start="zero")
                 times = np.empty(len(y))
                 for i in range(len(y)):
                     t0 = clock()
-                    if with_rows:
-                        est.update(wrench_rows(w[i], al[i], a[i], g[i], out=buf), y[i])
+                    if with_rows:  # a robot's loop: rows, the row filter, the update
+                        flat[:96] = wrench_rows(w[i], al[i], a[i], g[i], out=buf).ravel()
+                        flat[96:] = y[i]
+                        z = filt(flat if i else np.zeros_like(flat))
+                        est.update(z[:96].reshape(6, 16), z[96:])
                     else:
-                        est.update(A[i], y[i])
+                        est.update(A_f[i], y_f[i])
                     times[i] = clock() - t0
                 meds.append(float(np.median(times)) * 1e-3)
             key = f"{method}{'_with_numpy_rows' if with_rows else ''}_us"
@@ -189,6 +197,7 @@ def _cost(cal: Calibration, data: Path, repeats: int) -> dict[str, Any]:
 
     for key, width in (("row_filter_wrench_one_sample_us", 6 * 17),
                        ("row_filter_effort_one_sample_us", 6 * 23)):
+        out[key.replace("one_sample_us", "channels")] = width
         f = StreamingLowpass(width, 125.0, start="zero")
         x = np.random.default_rng(0).normal(size=(2000, width))
         times = []
@@ -336,12 +345,27 @@ def main() -> None:
         "args": vars(args), "payloads": payload_rows, "swaps": swap_rows,
         "cost_per_update_us": cost, "targets": targets, "browser": browser,
         "calibrated_effort_noise_std_trial0": effort_noise,
+        "filter": _filter_facts(125.0),
         "screenshots": str(shots), "wall_s": time.perf_counter() - t_start})
     print("targets:", targets)
     print("wrote", path)
     import json
 
     update_readme("online", _table(json.loads(path.read_text())))
+
+
+def _filter_facts(rate: float) -> dict[str, float]:
+    """The causal low-pass's variance inflation and its group delay at low frequency."""
+    from scipy import signal as sps
+
+    from torch_payload.online import filter_variance_inflation
+    from torch_payload.signal import DEFAULT_CUTOFF_HZ, DEFAULT_ORDER
+
+    sos = sps.butter(DEFAULT_ORDER, DEFAULT_CUTOFF_HZ, fs=rate, output="sos")
+    b, a = sps.sos2tf(sos)
+    _, gd = sps.group_delay((b, a), w=[0.5], fs=rate)  # samples, at 0.5 Hz
+    return {"inflation": filter_variance_inflation(rate, DEFAULT_CUTOFF_HZ),
+            "group_delay_ms": float(gd[0]) / rate * 1e3}
 
 
 def _median_s(vals: list[float | None]) -> float:
@@ -378,6 +402,33 @@ def _stats_cell(runs: list[dict[str, Any]]) -> str:
 def _zcell(runs: list[dict[str, Any]]) -> str:
     z = [max(abs(v) for v in r["final_z_m_mc"]) for r in runs if r.get("final_z_m_mc")]
     return "–" if not z else f"{float(np.median(z)):.1f} ({max(z):.1f})"
+
+
+def _ratio(tg: dict[str, Any]) -> str:
+    a = tg["mass_2pct_under_2s_effort_rls_signals"]["largest_median_s"]
+    b = tg["mass_2pct_under_2s_effort_rls"]["largest_median_s"]
+    return f"{a / b:.1f}" if b and math.isfinite(a) else "?"
+
+
+def _cycles(c: dict[str, Any]) -> str:
+    """Which controller cycles the per-sample physics fits, from the measured time."""
+    ms = c.get("effort_physics_one_sample_us", math.nan) / 1e3
+    fits = [name for name, limit in (("a UR CB3 controller's 8 ms cycle", 8.0),
+                                     ("an e-Series' 2 ms", 2.0)) if ms < limit]
+    if not fits:
+        return "within neither a CB3's 8 ms cycle nor an e-Series' 2 ms"
+    return "within " + " and ".join(fits)
+
+
+def _zsummary(r: dict[str, Any]) -> str:
+    parts = []
+    for key, label in (("wrench_rls", "F/T RLS"), ("wrench_rtls", "F/T RTLS"),
+                       ("effort_rls", "efforts RLS")):
+        z = [max(abs(v) for v in s["final_z_m_mc"]) for row in r["payloads"] for s in row[key]
+             if s.get("final_z_m_mc")]
+        if z:
+            parts.append(f"{label} {float(np.median(z)):.1f} ({max(z):.1f})")
+    return ", ".join(parts) or "–"
 
 
 def _table(r: dict[str, Any]) -> str:
@@ -432,25 +483,34 @@ def _table(r: dict[str, Any]) -> str:
               " reversal (the low-pass does not commute with sign(qd)): the calibrated"
               f" residual std of joints 1-3 is {big3('signals')} N m with filtered signals"
               f" against {big3('regressor')} N m with parallel filtering (trial 0), so it"
-              f" needs several times longer (efforts {verdict('effort_rls_signals')}).", "",
+              f" needs {_ratio(tg)} times longer on the largest median (efforts"
+              f" {verdict('effort_rls_signals')}).", "",
               "The reported std is the recursion's covariance times the variance inflation of"
               " the filter that gave the calibrated noise std (`online."
-              "filter_variance_inflation`, about 6 for the causal 10 Hz low-pass: filtered"
-              " noise is correlated, the recursion treats samples as independent)"
-              " plus, for the payload, the calibrated gripper's covariance.", "",
+              f"filter_variance_inflation`, {r.get('filter', {}).get('inflation', math.nan):.1f}"
+              " for the causal 10 Hz low-pass: filtered"
+              " noise is correlated, the recursion treats samples as independent), times the"
+              " residuals' reduced chi-square where it exceeds 1 (the model error of the"
+              " differentiated acceleration grows with the held mass; the gripper-only"
+              " calibration does not see it), plus, for the payload, the calibrated gripper's"
+              " covariance. z of all three default runs, median (worst) over the trials and"
+              " payloads: " + _zsummary(r) + ".", "",
               f"Cost per update (median, one core: numpy/BLAS/torch limited to one thread):"
               f" RLS **{c['rls_us']:.1f} us**, RTLS **{c['rtls_us']:.1f} us** on precomputed"
-              f" rows; with the per-sample numpy regressor (`wrench_rows`)"
-              f" {c['rls_with_numpy_rows_us']:.1f} / {c['rtls_with_numpy_rows_us']:.1f} us."
+              f" rows; a robot's whole loop after the kinematics (the per-sample numpy"
+              " regressor `wrench_rows`, one `StreamingLowpass` step over the rows and"
+              f" measurements, the update) {c['rls_with_numpy_rows_us']:.1f} /"
+              f" {c['rtls_with_numpy_rows_us']:.1f} us."
               " Target < 100 us:"
               f" **{'met' if tg['update_under_100us_rls']['met'] else 'not met'}**."
               " It is a numpy fast path over preallocated arrays with two LAPACK Cholesky"
               " solves (`dposv`), not torch: checked against a plain torch reference to 1e-10."
               " Parallel filtering adds one `StreamingLowpass` step over the sample's rows and"
               " measurements:"
-              f" {c.get('row_filter_wrench_one_sample_us', float('nan')):.1f} us (F/T, 102"
-              f" channels), {c.get('row_filter_effort_one_sample_us', float('nan')):.1f} us"
-              " (efforts, 138)."
+              f" {c.get('row_filter_wrench_one_sample_us', float('nan')):.1f} us (F/T,"
+              f" {c.get('row_filter_wrench_channels', '?')} channels),"
+              f" {c.get('row_filter_effort_one_sample_us', float('nan')):.1f} us (efforts,"
+              f" {c.get('row_filter_effort_channels', '?')})."
               " Not in those numbers: the motion signals. One per-sample call of the torch"
               " kinematics and regressor takes"
               f" {c.get('torch_kinematics_analytic_one_sample_us', float('nan')) / 1e3:.2f} ms"
@@ -463,9 +523,8 @@ def _table(r: dict[str, Any]) -> str:
               f" {c.get('effort_physics_one_sample_us', float('nan')) / 1e3:.2f} ms, against"
               f" {c.get('effort_physics_link_by_link_one_sample_us', float('nan')) / 1e3:.1f}"
               " ms for the link-by-link reference (`RobotDynamics`, one kinematics per link;"
-              " tested equal to 1e-10): within a CB3 controller's 8 ms cycle and an e-Series'"
-              " 2 ms. The driver runs them vectorised over the recording (causal per sample,"
-              " so the numbers are what a loop would give).", "",
+              f" tested equal to 1e-10): {_cycles(c)}. The driver runs them vectorised over the"
+              " recording (causal per sample, so the numbers are what a loop would give).", "",
               "Payload change, spliced at 10 s into one motion (two recordings with the same"
               " seed and motion, `online.swap_payload`): delay from the change to the alarm,"
               " then seconds after the change until the estimate stayed within the tolerance"
@@ -495,7 +554,8 @@ def _table(r: dict[str, Any]) -> str:
                 false_alarms += d["false_alarms"]
     b = r["browser"]
     lines += ["", f"False alarms in the {runs} runs: {false_alarms}. The delay is the causal"
-              " filter's lag (~42 ms group delay, partly) plus the samples the CUSUM needs."
+              f" filter's lag ({r.get('filter', {}).get('group_delay_ms', math.nan):.0f} ms"
+              " group delay at low frequency, partly) plus the samples the CUSUM needs."
               " The report (`torch_payload.report.write_report`) of the 2 kg recording and of"
               " the swap, rendered in headless Chromium (`chromium --headless --screenshot`):"
               f" {b.get('report', b.get('note'))}; {b.get('report_swap', '')}."]

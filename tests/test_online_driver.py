@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +21,8 @@ from torch_payload.datasets import Dataset, read_dataset
 from torch_payload.identify import identify_payload
 from torch_payload.kinematics import SensorKinematics
 from torch_payload.online import (
+    MIN_WRENCH_NOISE_STD,
+    Calibration,
     StreamingLowpass,
     calibrate,
     causal_lowpass,
@@ -156,7 +159,18 @@ def test_row_filter_is_the_streaming_filter_from_zero(rec: dict[str, Path]) -> N
     f = StreamingLowpass(12, sig.rate_hz, start="zero")
     loop = np.stack([f(np.zeros(12) if i == 0 else x[i]) for i in range(len(x))])
     np.testing.assert_allclose(sig_short.filter_rows(x), loop, rtol=1e-12, atol=1e-12)
-    assert np.abs(loop[1:]).min() >= 0 and np.abs(loop[-1]).max() > 1.0  # not all zeros
+    assert np.abs(loop[-1]).max() > 1.0  # not all zeros
+    # two trajectories: the filter restarts from zero at the second, its first row dropped
+    tids = np.where(np.arange(300) < 170, 3, 5)
+    two = replace(sig_short, trajectory_id=tids)
+    parts = []
+    for sel in (slice(0, 170), slice(170, 300)):
+        f = StreamingLowpass(12, sig.rate_hz, start="zero")
+        xs = x[sel]
+        parts.append(np.stack([f(np.zeros(12) if i == 0 else xs[i]) for i in range(len(xs))]))
+    np.testing.assert_allclose(two.filter_rows(x), np.concatenate(parts), rtol=1e-12,
+                               atol=1e-12)
+    assert not np.allclose(two.filter_rows(x)[170:], loop[170:])
 
 
 def test_effort_calibration_finds_the_simulated_friction(rec: dict[str, Path]) -> None:
@@ -172,18 +186,20 @@ def test_effort_calibration_finds_the_simulated_friction(rec: dict[str, Path]) -
     truth = build_model(RobotDescription.load()).model.dof_frictionloss
     np.testing.assert_allclose(fr[1::2], truth, rtol=5e-3)
     assert np.abs(fr[0::2]).max() < 0.05  # [N m s/rad], against a URDF damping of 1.2-6
-    assert cal.coulomb_velocity in (0.0, 1e-3, 3e-3, 1e-2)
+    # MuJoCo's frictionloss is a soft constraint: a smoothed Coulomb term fits it better
+    assert cal.coulomb_velocity > 0.0
 
 
 def test_online_with_a_calibration_agrees_with_identify_payload(rec: dict[str, Path]) -> None:
     """End to end (default preprocessing: causal here, zero-phase there; batch-calibrated
-    gripper), noise-free: the two answers agree to a small fraction of the targets.
-
-    No change detection here: without sensor noise the calibrated noise std is the model
-    error alone (2e-3 N), and the differentiated qdd's error at friction reversals (~0.1 N
-    for ~0.1 s) is a change to a detector scaled by it. The false-alarm checks are on
-    ``realistic`` recordings (the swap tests below, ``benchmarks/online.py``)."""
-    run = run_online(rec["box"], calibration=rec["cal"], detect=False)
+    gripper), noise-free: the two answers agree to a small fraction of the targets, and
+    the detector raises no alarm. Without sensor noise the calibration sees its model
+    error alone (2e-3 N); the floor of the noise std (online.MIN_WRENCH_NOISE_STD) keeps
+    the differentiated qdd's short errors at friction reversals (~0.1 N) from looking like
+    a payload change (3 false alarms in these 8 s without it)."""
+    cal = calibrate(rec["cal"])
+    assert cal.wrench_noise_std == MIN_WRENCH_NOISE_STD  # noise-free: at the floor
+    run = run_online(rec["box"], calibration=cal)
     batch = identify_payload(rec["box"], calibration=rec["cal"])
     assert run.body == "payload" and batch.body == "payload"
     m_on, m_b = float(run.final.mass), float(batch.parameters.mass)
@@ -191,6 +207,7 @@ def test_online_with_a_calibration_agrees_with_identify_payload(rec: dict[str, P
     assert float(torch.linalg.vector_norm(run.final.com - batch.parameters.com)) < 1e-4
     seg = run.convergence[0]
     assert seg["mass_2pct_s"] is not None and seg["mass_2pct_s"] < 3.0
+    assert run.alarms == [] and run.false_alarms == 0
     assert run.update_us.shape == run.t.shape
 
 
@@ -260,6 +277,25 @@ def test_a_new_recording_reopens_the_offsets_at_its_alarm(rec: dict[str, Path]) 
     assert after["final_com_error_mm"] < 0.2 and after["final_mass_error_pct"] < 0.2, after
 
 
+def test_std_follows_the_residuals_when_the_weights_are_too_small(rec: dict[str, Path]
+                                                                  ) -> None:
+    """Weights that claim 100 times less noise than there is: the reported std is scaled
+    by the residuals' reduced chi-square, so the final error stays within a few of it (it
+    would be ~100 std off otherwise); weights 10 times too large are not scaled down. The
+    gripper is given (the truth), so that no calibration covariance hides the recursion's."""
+    md = read_dataset(rec["b_r"]).metadata
+    truth, phi_g = md.phi_payload, md.phi_gripper
+    assert truth is not None and phi_g is not None
+    gripper = InertialParameters(torch.tensor(phi_g, dtype=torch.float64))
+    zs = []
+    for factor in (0.01, 10.0):
+        noise = [0.05 * factor] * 3 + [0.0025 * factor] * 3
+        run = run_online(rec["b_r"], phi_gripper=gripper, noise_std=noise)
+        zs.append(np.abs((run.estimate[-1, :4] - np.asarray(truth[:4])) / run.std[-1, :4]))
+    assert zs[0].max() < 4.0, zs[0]
+    assert zs[1].max() < zs[0].max(), zs  # conservative, not rescaled to fit
+
+
 def test_effort_route(rec: dict[str, Path]) -> None:
     """Efforts only, noise-free: within the batch effort route's targets (mass 3 %, com
     10 mm) by far, and the mass within 2 % in under the 2 s the issue asks of the online
@@ -289,6 +325,34 @@ def test_errors_name_the_problem(rec: dict[str, Path], tmp_path: Path) -> None:
         swap_payload(rec["a_r"], rec["b_44"], 6.0)
 
 
+def test_weighted_fit_is_weighted_least_squares() -> None:
+    """calibrate()'s two-pass fit against a plain weighted least squares with the variances
+    it reports, on rows of two kinds with 10x different noise (only counted rows count)."""
+    from torch_payload.online import _weighted_fit
+
+    rng = np.random.default_rng(0)
+    A = rng.normal(size=(400, 2, 3))
+    theta = np.array([1.0, -2.0, 0.5])
+    sd = np.array([0.1, 1.0])
+    y = A @ theta + rng.normal(size=(400, 2)) * sd
+    counted = np.ones((400, 2))
+    counted[:50, 1] = 0.0
+    est, var, cov = _weighted_fit(A, y, counted)
+    # the reference: ordinary LS, its residual variance per row kind over the counted rows,
+    # weighted LS with those; the reported variance and covariance from that fit
+    t0 = np.linalg.lstsq(A.reshape(-1, 3), y.reshape(-1), rcond=None)[0]
+    var0 = ((y - A @ t0) ** 2 * counted).sum(0) / counted.sum(0)
+    w0 = np.sqrt(1.0 / var0)
+    ref = np.linalg.lstsq((A * w0[None, :, None]).reshape(-1, 3), (y * w0).reshape(-1),
+                          rcond=None)[0]
+    np.testing.assert_allclose(est, ref, rtol=1e-12)
+    Aw = (A * np.sqrt(1.0 / var)[None, :, None]).reshape(-1, 3)
+    np.testing.assert_allclose(cov, np.linalg.inv(Aw.T @ Aw), rtol=1e-10)
+    np.testing.assert_allclose(np.sqrt(var), sd, rtol=0.15)
+    res = y - A @ est
+    np.testing.assert_allclose(var[1], (res[50:, 1] ** 2).mean(), rtol=1e-12)
+
+
 def test_a_calibration_for_other_filtering_is_refused(rec: dict[str, Path]) -> None:
     cal = calibrate(rec["cal"], effort=False, filtering="signals")
     assert cal.filtering == "signals"
@@ -298,6 +362,14 @@ def test_a_calibration_for_other_filtering_is_refused(rec: dict[str, Path]) -> N
         run_online(rec["box"], calibration=rec["cal"], filtering="both")
     run = run_online(rec["box"], calibration=cal, filtering="signals")  # its own: fine
     assert run.convergence[0]["final_mass_error_pct"] < 0.5
+    # a gripper given without noise std carries no preprocessing: any filtering will do
+    given = Calibration(phi_gripper=cal.phi_gripper, source="given", filtering="signals")
+    run = run_online(rec["box"], calibration=given, noise_std=[0.1] * 3 + [0.005] * 3)
+    assert run.body == "payload"
+    with pytest.raises(ValueError, match="start: expected"):
+        causal_lowpass(np.zeros(5), 125.0, start="middle")
+    with pytest.raises(ValueError, match="every_s"):
+        run.running(0.0)
 
 
 def test_calibration_object_and_json(rec: dict[str, Path]) -> None:

@@ -32,7 +32,7 @@ What happens per sample (:func:`run_online`):
    (``source="effort"``): the payload's joint-torque regressor plus the friction regressor
    (with the calibration's Coulomb smoothing), against the efforts minus the URDF model's
    torques, with the friction's prior from the calibration; the physics in one recursive
-   Newton–Euler pass (:class:`~torch_payload.kinematics.ChainDynamics`, ~0.5 ms a sample).
+   Newton–Euler pass (:class:`~torch_payload.kinematics.ChainDynamics`, ~0.6 ms a sample).
 3. One :meth:`~torch_payload.rigid_body.online.RecursiveEstimator.update` (RLS or RTLS,
    stabilised forgetting, CUSUM change detection with a covariance boost).
 
@@ -83,6 +83,9 @@ from torch_payload.signal import DEFAULT_CUTOFF_HZ, DEFAULT_ORDER
 
 __all__ = [
     "MASS_TOLERANCES_PCT",
+    "MIN_EFFORT_NOISE_STD",
+    "MIN_WRENCH_NOISE_STD",
+    "SESSION_REOPEN_S",
     "SWAP_KEY",
     "Calibration",
     "OnlineRun",
@@ -111,6 +114,16 @@ SWAP_MAX_JUMP_RAD: float = 0.05
 #: An alarm up to this long after a true swap counts as its detection [s]; later alarms
 #: and alarms without a swap are false alarms.
 DETECTION_WINDOW_S: float = 2.0
+#: When several recordings play back to back, an alarm up to this long after a recording
+#: starts also reopens the F/T offsets (a new recording may be a re-zeroed sensor) [s].
+SESSION_REOPEN_S: float = 2.0
+#: Floors of the calibrated noise std [N, N m] per F/T row and per joint: a tenth of the
+#: ``realistic`` noise model's (Robotiq FT 300 datasheet noise 0.1 N / 0.005 N m; effort
+#: 0.3 / 0.06 N m, sim.noise). A noise-free simulation calibrates to its model error alone
+#: (2e-3 N, 4e-3 N m), against which the differentiated acceleration's short errors at
+#: friction reversals (~0.1 N) look like payload changes to the detector.
+MIN_WRENCH_NOISE_STD: tuple[float, ...] = (0.01, 0.01, 0.01, 0.0005, 0.0005, 0.0005)
+MIN_EFFORT_NOISE_STD: tuple[float, ...] = (0.03, 0.03, 0.03, 0.006, 0.006, 0.006)
 #: Noise std per F/T row [N, N m] when no calibration gives one: twice the Robotiq FT 300
 #: datasheet noise (0.1 N, 0.005 N m; see sim.noise), for the filtering's model error.
 DEFAULT_WRENCH_NOISE_STD: tuple[float, ...] = (0.2, 0.2, 0.2, 0.01, 0.01, 0.01)
@@ -177,9 +190,10 @@ def filter_variance_inflation(rate_hz: float, cutoff_hz: float | None,
     carries no more information than the unfiltered noise (the long-run variance stays s^2);
     a recursion that weighs every sample as independent with the filtered variance is
     over-confident by that ratio. ``zero_phase=False``: the causal filter of
-    :func:`causal_lowpass` (about 6.1 at 10 Hz, 125 Hz); ``True``: the zero-phase one of
-    :func:`torch_payload.signal.lowpass` (about 6.9), whose residuals give
-    :func:`calibrate`'s noise std. 1 without filtering.
+    :func:`causal_lowpass` (about 6.1 at 10 Hz, 125 Hz), whose residuals give
+    :func:`calibrate`'s noise std by default; ``True``: the zero-phase one of
+    :func:`torch_payload.signal.lowpass` (about 6.9), which gives them with
+    ``filtering="signals"``. 1 without filtering.
     """
     if cutoff_hz is None:
         return 1.0
@@ -259,6 +273,9 @@ class OnlineSignals:
         if len(arr) != len(self.t):
             raise ValueError(f"x: expected {len(self.t)} rows (one per sample), got "
                              f"{len(arr)}")
+        if not self.rate_hz > 0:
+            raise ValueError(f"rate_hz: expected the sample rate (> 0 Hz) to filter rows, got "
+                             f"{self.rate_hz}")
         out = np.empty_like(arr)
         tids = self.trajectory_id
         starts = np.flatnonzero(np.r_[True, tids[1:] != tids[:-1], True])
@@ -383,13 +400,21 @@ def calibrate(
 
     ``"regressor"`` (default): the causal parallel filtering of :func:`run_online`. F/T:
     the effective body plus six offsets fitted to those rows, their residual std per row.
-    Efforts (``effort=True``): ``effort - RobotDynamics.joint_torques(friction=False)``
-    against the friction regressor, for each Coulomb smoothing of
+    Efforts (``effort=True``): the efforts minus the URDF's torques without Coulomb friction
+    (:meth:`~torch_payload.kinematics.ChainDynamics.effort_terms`) against the friction
+    regressor, for each Coulomb smoothing of
     :data:`torch_payload.identify.COULOMB_VELOCITY_CANDIDATES` (the one with the smallest
     residual is kept); the residual std per joint over the moving samples, and the
     coefficients' std (least squares with those weights, times the causal filter's
     :func:`filter_variance_inflation`).
-    ``"signals"``: the older way, zero-phase filtered signals and sign(qd).
+    ``"signals"``: the older way, zero-phase filtered signals and sign(qd) (the coefficients'
+    std times the zero-phase filter's inflation).
+
+    The noise std are floored at :data:`MIN_WRENCH_NOISE_STD` / :data:`MIN_EFFORT_NOISE_STD`.
+
+    Raises:
+        ValueError: a recording of another robot, or (effort route) a joint that never
+            moves in it.
     """
     from torch_payload.identify import (
         COULOMB_VELOCITY_CANDIDATES,
@@ -419,7 +444,10 @@ def calibrate(
             F = dyn.friction_regressor(sig.qd)  # (N, 6, 12)
             r = sig.effort - dyn.joint_torques(sig.q, sig.qd, sig.qdd, friction=False)
             theta, e_var, cov = _weighted_fit(F.numpy(), r.numpy(), np.ones(r.shape))
-            fr, fr_std = tuple(theta.tolist()), tuple(np.sqrt(np.diag(cov)).tolist())
+            inflation = filter_variance_inflation(ds.metadata.sample_rate_hz, cutoff_hz,
+                                                  zero_phase=True)
+            fr = tuple(theta.tolist())
+            fr_std = tuple(np.sqrt(np.diag(cov) * inflation).tolist())
             e_std = tuple(np.sqrt(e_var).tolist())
     else:
         sig_c = causal_preprocess(ds, cutoff_hz=cutoff_hz, filtering=filtering)
@@ -434,8 +462,17 @@ def calibrate(
             best: tuple[float, float, _Array, _Array, _Array] | None = None
             for vc in COULOMB_VELOCITY_CANDIDATES:
                 A, y, moving = _effort_stream_rows(dyn, chain, sig_c, vc, payload=False)
-                theta, e_var, cov = _weighted_fit(A, y, moving)
-                rss = float((e_var * moving.sum(0)).sum())
+                # the samples that count: where the filtered rows come mostly from moving
+                # samples (the mask through the same filter)
+                counted = (sig_c.filter_rows(moving) > 0.5).astype(np.float64)
+                still = [dyn.joint_names[j] for j in np.flatnonzero(counted.sum(0) == 0)]
+                if still:
+                    raise ValueError(
+                        f"calibration: joint(s) {', '.join(still)} never move faster than "
+                        f"{EFFORT_MIN_SPEED:g} rad/s in the recording, so their friction "
+                        "cannot be calibrated; record a motion that moves every joint")
+                theta, e_var, cov = _weighted_fit(A, y, counted)
+                rss = float((e_var * counted.sum(0)).sum())
                 if best is None or rss < best[0]:
                     best = (rss, vc, theta, e_var, cov)
             assert best is not None
@@ -443,6 +480,10 @@ def calibrate(
             fr = tuple(theta.tolist())
             fr_std = tuple(np.sqrt(np.diag(cov) * inflation).tolist())
             e_std = tuple(np.sqrt(e_var).tolist())
+    # floors: a noise-free simulation's residuals are model error alone (MIN_*_NOISE_STD)
+    noise = [max(v, lo) for v, lo in zip(noise, MIN_WRENCH_NOISE_STD, strict=True)]
+    if e_std is not None:
+        e_std = tuple(max(v, lo) for v, lo in zip(e_std, MIN_EFFORT_NOISE_STD, strict=True))
     return Calibration(phi_gripper=res.parameters,
                        wrench_noise_std=tuple(noise),
                        effort_noise_std=e_std, friction=fr, friction_std=fr_std,
@@ -503,7 +544,7 @@ def _effort_stream_rows(dyn: Any, chain: Any, sig: OnlineSignals, coulomb_veloci
     row zero while it is slower than :data:`EFFORT_MIN_SPEED`, both through the pending
     row filter (a weight applied to both sides before a linear filter keeps the equation).
     The physics is the one-pass ``chain`` (:class:`~torch_payload.kinematics.ChainDynamics`,
-    tested equal to ``dyn``'s link-by-link model): ~0.5 ms per sample instead of ~7.
+    tested equal to ``dyn``'s link-by-link model): ~0.6 ms per sample instead of ~6.
 
     Returns:
         rows, measurements, and the (N, 6) 0/1 mask of the samples that counted.
@@ -574,12 +615,15 @@ class OnlineRun:
     Attributes:
         t: (N,) [s] stream time of each update (recordings and trajectories back to back).
         estimate: (N, p) the estimate after each update (phi first, then extra unknowns).
-        std: (N, p) its standard deviation: the estimator's covariance times the causal
+        std: (N, p) its standard deviation: the estimator's covariance times the
             filter's variance inflation (:func:`filter_variance_inflation`: filtered noise is
             correlated from sample to sample, which the recursion assumes it is not; only
-            when the noise std came from the calibration, whose residuals were filtered) and,
-            for a payload estimated as effective minus a calibrated gripper, plus the
-            gripper's covariance (F/T route).
+            when the noise std came from the calibration, whose residuals were filtered),
+            times the residuals' reduced chi-square so far where it exceeds 1
+            (:attr:`~torch_payload.rigid_body.online.RecursiveEstimator.noise_scale`: model
+            error that grows with the held body, or weights that were too small) and, for a
+            payload estimated as effective minus a calibrated gripper, plus the gripper's
+            covariance (F/T route).
         nis: (N,) normalised innovation squared of each update.
         names: the p unknowns.
         body: ``"payload"`` (gripper subtracted) or ``"effective"`` (gripper + payload).
@@ -682,7 +726,7 @@ class OnlineRun:
             ValueError: for ``every_s <= 0``.
         """
         if not every_s > 0:
-            raise ValueError(f"--every: expected > 0 s, got {every_s}")
+            raise ValueError(f"every_s: expected > 0 s, got {every_s}")
         marks = np.arange(0.0, float(self.t[-1]) + 1e-9, every_s)
         idx = np.unique(np.searchsorted(self.t, marks - 1e-9))
         idx = idx[idx < len(self.t)]
@@ -814,7 +858,8 @@ def run_online(
     cal: Calibration | None
     if isinstance(calibration, Calibration):
         cal = calibration
-        uses_cal_noise = noise_std is None or source == "effort"
+        uses_cal_noise = source == "effort" or (noise_std is None
+                                                and bool(cal.wrench_noise_std))
         if uses_cal_noise and (cal.filtering, cal.cutoff_hz) != (filtering, cutoff_hz):
             raise ValueError(
                 f"calibration: made for filtering={cal.filtering!r} at {cal.cutoff_hz} Hz, "
@@ -858,8 +903,15 @@ def run_online(
         noise_from_calibration = noise_std is None
         ns = noise_std if noise_std is not None else cal.effort_noise_std
         assert ns is not None
+        # Calibration.friction_std is the coefficients' std (filtered residuals' correlation
+        # included); the recursion weighs samples as independent, so it works in a scale
+        # 1 / inflation of the truth (undone on the reported std below): so must its prior
+        fr_scale = (1.0 / math.sqrt(filter_variance_inflation(
+            rate, cal.cutoff_hz, zero_phase=cal.filtering == "signals"))
+            if noise_from_calibration else 1.0)
         est = effort_estimator(noise_std=ns, friction_mean=cal.friction,
-                               friction_std=cal.friction_std, friction_names=dyn.friction_names,
+                               friction_std=[v * fr_scale for v in cal.friction_std],
+                               friction_names=dyn.friction_names,
                                method=method, forgetting=lam, detector=det)
         notes.append("effort route: the URDF's rigid-body model (gripper included) with the "
                      "joints' friction as unknowns, their prior from the calibration; joints "
@@ -914,17 +966,18 @@ def run_online(
     estimate = np.empty((n, p))
     std = np.empty((n, p))
     nis = np.empty(n)
+    chi2 = np.empty(n)
     upd = np.empty(n)
     alarms: list[float] = []
     onsets: list[float] = []
     clock = time.perf_counter_ns
     update = est.update
     # A new recording may be a new session of the sensor too (the simulator draws the F/T
-    # offsets per recording; a real sensor may have been re-zeroed in between): the first
-    # alarm after a recording starts reopens the offsets as well as the body.
+    # offsets per recording; a real sensor may have been re-zeroed in between): an alarm
+    # within SESSION_REOPEN_S of a recording's start reopens the offsets as well as the body.
     starts = np.cumsum([len(a) for a in A_parts])[:-1]
     offset_cols = list(range(10, 16)) if source == "wrench" else []
-    window = round(DETECTION_WINDOW_S * rate)
+    window = round(SESSION_REOPEN_S * rate)
     session_open_until = -1
     for i in range(n):
         if offset_cols and i in starts:
@@ -938,6 +991,7 @@ def run_online(
         estimate[i] = est.estimate_numpy
         std[i] = np.sqrt(np.clip(np.diagonal(est.covariance_numpy()), 0, None))
         nis[i] = est.nis
+        chi2[i] = est.noise_scale
         if changed and det is not None and det.last_event is not None:
             alarms.append(float(t_all[i]))
             onsets.append(float(t_all[min(det.last_event.onset, n - 1)]))
@@ -946,6 +1000,11 @@ def run_online(
         # the weights are the std of filtered residuals (calibrate()): see
         # filter_variance_inflation; a user's noise_std is taken as raw sensor noise
         std *= math.sqrt(filter_variance_inflation(rate, cal_cutoff, zero_phase=cal_zero_phase))
+    # residuals larger than the weights say (model error that grows with the held body:
+    # the differentiated acceleration's noise times its mass): the covariance scaled by
+    # the reduced chi-square of the residuals so far, as a batch fit scales by its
+    # residual variance; never below the weights' own scale
+    std *= np.sqrt(np.fmax(np.nan_to_num(chi2, nan=1.0), 1.0))[:, None]
     if (source == "wrench" and gripper is not None and cal is not None and phi_gripper is None
             and cal.phi_gripper_covariance is not None):
         var_g = np.diagonal(np.asarray(cal.phi_gripper_covariance, dtype=np.float64))

@@ -34,7 +34,7 @@ import numpy as np
 import pytest
 import torch
 
-from torch_payload.kinematics import RobotDynamics
+from torch_payload.kinematics import ChainDynamics, RobotDynamics
 from torch_payload.rigid_body import InertialParameters
 
 UR5 = Path(__file__).resolve().parents[2] / "urdf" / "ur5.urdf"
@@ -209,6 +209,9 @@ def test_joint_torques_against_mujoco(
               f"rigid_body_torques {err_rb:.1e} relative")
     assert err < REL_TOL, f"joint_torques: relative error {err:.2e} >= {REL_TOL:.0e}"
     assert err_rb < REL_TOL, f"rigid_body_torques: relative error {err_rb:.2e}"
+    # the one-pass recursive Newton-Euler of the same model, against the same oracle
+    err_c = _rel_err(ChainDynamics(6, text).joint_torques(q, qd, qdd, friction=False), ref)
+    assert err_c < REL_TOL, f"ChainDynamics.joint_torques: relative error {err_c:.2e}"
     # the passive terms are what makes the two MuJoCo models differ: not a vacuous check
     assert np.abs(ref - ref_rb).max() > 1.0
 
@@ -253,6 +256,8 @@ def test_payload_regressor_against_mujoco(
         print(f"\npayload_regressor vs MuJoCo ({name}, {mass:.2f} kg payload): "
               f"{err:.1e} relative")
     assert err < REL_TOL, f"payload_regressor: relative error {err:.2e} >= {REL_TOL:.0e}"
+    err_c = _rel_err(ChainDynamics(6, text).payload_regressor(q, qd, qdd) @ phi, delta)
+    assert err_c < REL_TOL, f"ChainDynamics.payload_regressor: relative error {err_c:.2e}"
 
 
 # ===================================================================== the gripper

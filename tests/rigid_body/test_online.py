@@ -206,6 +206,27 @@ def test_detector_baseline_learns_a_new_residual_level_without_alarm() -> None:
     assert det.baseline == pytest.approx(100 * level, rel=0.2)
 
 
+def test_detector_hold_keeps_the_baseline_and_warmup_zero_works() -> None:
+    """A hold (a known event) only mutes alarms: the learnt baseline stays. Without a
+    warm-up the detector starts learning from the first sample, and chi-square noise at
+    the weights' level raises nothing."""
+    rate, k = 125.0, 6
+    rng = np.random.default_rng(4)
+    det = ChangeDetector(k, rate)
+    for v in 40.0 * rng.chisquare(k, 1000):
+        det.update(float(v))
+    b = det.baseline
+    assert b == pytest.approx(40.0 * k, rel=0.15)
+    det.hold(2)
+    det.update(1e6)  # muted, and not learnt from
+    det.update(40.0 * k)
+    assert det.baseline == pytest.approx(b, rel=0.01)
+    assert not any(det.update(float(v)) for v in 40.0 * rng.chisquare(k, 1000))
+    quiet = ChangeDetector(k, rate, warmup_s=0.0)
+    assert not any(quiet.update(float(v)) for v in rng.chisquare(k, 5000))
+    assert quiet.baseline == pytest.approx(k, rel=0.2)
+
+
 def test_no_detector_no_alarm_and_slow_tracking() -> None:
     """Without detection the forgetting alone follows the change, slowly."""
     n, swap = 1500, 300

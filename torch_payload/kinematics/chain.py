@@ -2,12 +2,12 @@ r"""The robot's rigid-body physics in one pass of the recursive Newton–Euler a
 
 :class:`~torch_payload.kinematics.RobotDynamics` evaluates the joint torques with one
 kinematics per link (each with its own forward kinematics and Jacobian): clear, and the
-reference, but ~7 ms for one sample. A controller loop needs well under its cycle (8 ms
+reference, but ~6 ms for one sample. A controller loop needs well under its cycle (8 ms
 on a UR CB3, 2 ms on an e-Series). :class:`ChainDynamics` evaluates the same model in one
 pass down the chain in the base frame, with all the chain's constants precomputed from
 the URDF (through the public :class:`~torch_payload.kinematics.SensorKinematics` /
 :class:`~torch_payload.kinematics.RobotDynamics` API); the tests check it against
-``RobotDynamics`` and MuJoCo's inverse dynamics.
+``RobotDynamics`` (to 1e-10) and against MuJoCo's inverse dynamics (``mj_inverse``).
 
 With :math:`z_i` the axis of joint :math:`i` and :math:`p_i` its frame's origin (base
 axes), frame :math:`i` moves with
@@ -193,6 +193,8 @@ class ChainDynamics(nn.Module):
         Returns:
             ``(*batch, n)`` [N m], float64.
         """
+        if not coulomb_velocity >= 0:
+            raise ValueError(f"coulomb_velocity: expected >= 0 rad/s, got {coulomb_velocity}")
         qt, qdt, qddt, batch = self._states(q, qd, qdd)
         tau = (self.chain_torques(self.chain_state(qt, qdt, qddt)) + self.rotor_inertia * qddt
                + self.damping * qdt)
@@ -330,8 +332,9 @@ class ChainDynamics(nn.Module):
     def _check_built(self) -> None:
         if not self.built:
             raise RuntimeError(
-                f"{type(self).__name__}: the chain is not set; build it from a URDF, or load "
-                "a trained state_dict / checkpoint"
+                f"{type(self).__name__}: the chain is not set; build it from a URDF "
+                f"({'build' if type(self) is not ChainDynamics else 'build_chain'}(urdf)), or "
+                "load a trained state_dict / checkpoint"
             )
 
 

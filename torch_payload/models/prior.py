@@ -37,7 +37,7 @@ GP cannot learn a jump at :math:`\dot q = 0` of a column it sees at 1e-7 rad/s).
 :math:`\tanh(\dot q / v_c)` is the same model for :math:`|\dot q| \gg v_c` and
 ``coulomb_velocity=0`` gives ``sign`` back (then it *is* ``joint_torques``).
 
-**Cost.** ``RobotDynamics.joint_torques`` evaluates one kinematics per link and takes ~7
+**Cost.** ``RobotDynamics.joint_torques`` evaluates one kinematics per link and takes ~6
 ms for one sample; a controller needs < 2 ms. This module evaluates the same model in one
 pass of the recursive Newton–Euler algorithm: it is a
 :class:`~torch_payload.kinematics.ChainDynamics` (the equations are there), checked

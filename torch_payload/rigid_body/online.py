@@ -270,15 +270,20 @@ class ChangeDetector:
         return self._b
 
     def hold(self, samples: int) -> None:
-        """No alarms for the next ``samples`` samples (a new trajectory, a known event)."""
-        if int(samples) > self._hold:
-            self._start_hold(int(samples))
+        """No alarms for the next ``samples`` samples (a new trajectory, a known event). The
+        baseline keeps what it learnt and learns nothing from the muted samples (it learns
+        anew only at the start and after an alarm, when the held body may be another)."""
+        self._hold = max(self._hold, int(samples))
+        self._learn_below = 0
         self._g = 0.0
 
     def _start_hold(self, samples: int) -> None:
         self._hold = samples
-        self._learn_below = samples // 2  # learn in the second half of the hold
-        self._j = 0
+        if samples >= 2:  # learn anew in the second half of the warm-up
+            self._learn_below = samples // 2
+            self._j = 0
+        else:  # no warm-up to learn in: keep the baseline
+            self._learn_below = 0
 
     def _learn(self, nis: float) -> None:
         self._j += 1

@@ -81,20 +81,73 @@ TARGET_UPDATE_US = 100.0
 #: (source, method, filtering) of the convergence table; the first three are the defaults'
 #: and also run on the swaps, the last two the older preprocessing for comparison.
 RUNS = (("wrench", "rls", "regressor"), ("wrench", "rtls", "regressor"),
-        ("effort", "rls", "regressor"), ("wrench", "rls", "signals"),
-        ("effort", "rls", "signals"))
+        ("effort", "rls", "regressor"), ("effort", "rtls", "regressor"),
+        ("wrench", "rls", "signals"), ("effort", "rls", "signals"))
 SWAP_RUNS = RUNS[:3]
+#: When the information bound is evaluated [s from the start of the recording].
+BOUND_AT_S = 2.0
 
 
 def _key(source: str, method: str, filtering: str) -> str:
     return f"{source}_{method}" + ("" if filtering == "regressor" else f"_{filtering}")
 
 
-def _record(root: Path, name: str, payload: str, seed: int, duration: float) -> Path:
+def _record(root: Path, name: str, payload: str, seed: int, duration: float,
+            noise: str = "realistic") -> Path:
     out = root / f"{name}.parquet"
     generate_dataset(GenerationConfig(dataset="excitation", trajectories=1, seed=seed,
-                                      payload=payload, noise="realistic",
+                                      payload=payload, noise=noise,
                                       excitation_duration=duration), out, progress=False)
+    return out
+
+
+def _bound(noise_free: Path, cal: Calibration) -> dict[str, float]:
+    """Cramér–Rao bound of the mass std [% of the mass] at BOUND_AT_S, and the earliest time
+    [s] from which 1.96 times it is within 2 %, per route: the information of the rows an
+    estimator would see with *exact* signals (the noise-free twin of the recording: same
+    seed, same motion) and the ``realistic`` sensor noise, white, unfiltered; F/T: phi and
+    six unknown offsets, the gripper known; efforts: phi and the joints' friction with the
+    calibration's std as prior, joints slower than EFFORT_MIN_SPEED giving no row. No
+    unbiased estimator's std is smaller (regressor noise, ignored here, only adds)."""
+    from torch_payload.kinematics import ChainDynamics, RobotDynamics
+    from torch_payload.online import EFFORT_MIN_SPEED
+    from torch_payload.sim.noise import NoiseModel
+
+    ds = read_dataset(noise_free)
+    T = ds.tensors()
+    q, qd, qdd = T["q"], T["qd"], T["qdd"]
+    t = ds.frame["t"].to_numpy()
+    t = t - t[0]
+    m = float(ds.metadata.phi_payload[0]) if ds.metadata.phi_payload else math.nan
+    nm = NoiseModel.from_name("realistic")
+    text = default_urdf_path().read_text()
+    kin = SensorKinematics(text, jdot="analytic")
+    s = kin(q, qd, qdd)
+    Yw = regressor(s.w, s.al, s.a, s.g).numpy()
+    A_w = np.concatenate((Yw, np.broadcast_to(np.eye(6), (len(t), 6, 6))), -1)
+    sd_w = np.array([nm.force_std] * 3 + [nm.torque_std] * 3)
+    chain, dyn = ChainDynamics(6, text), RobotDynamics(text)
+    _, Yp = chain.effort_terms(q, qd, qdd)
+    F = dyn.friction_regressor(qd, coulomb_velocity=cal.coulomb_velocity)
+    moving = (qd.abs() >= EFFORT_MIN_SPEED).numpy()[..., None]
+    A_e = np.concatenate((Yp.numpy(), F.numpy()), -1) * moving
+    sd_e = np.asarray(nm.effort_std)
+    assert cal.friction_std is not None
+    prior_e = np.diag(np.concatenate((np.zeros(10), 1.0 / np.asarray(cal.friction_std) ** 2)))
+    out: dict[str, float] = {}
+    for route, A, sd, prior in (("wrench", A_w, sd_w, 0.0), ("effort", A_e, sd_e, prior_e)):
+        Aw = A / sd[None, :, None]
+        info = np.cumsum(np.einsum("nkp,nkq->npq", Aw, Aw), 0) + prior
+        std_m = np.full(len(t), math.inf)
+        for i in range(0, len(t), 5):
+            lam, vec = np.linalg.eigh(info[i])
+            if lam[0] <= 1e-10 * lam[-1]:  # not all unknowns determined yet: no bound
+                continue
+            std_m[i] = math.sqrt(float((vec[0] ** 2 / lam).sum()))
+        i_at = min(int(np.searchsorted(t, BOUND_AT_S)) // 5 * 5, len(t) - 1)
+        ok = np.flatnonzero(1.96 * std_m <= 0.02 * m)
+        out[f"{route}_std_pct_at"] = 100 * std_m[i_at] / m
+        out[f"{route}_95pct_within_2pct_s"] = float(t[ok[0]]) if ok.size else math.inf
     return out
 
 
@@ -244,7 +297,8 @@ def main() -> None:
     shots = Path(args.shots) if args.shots else Path(tempfile.mkdtemp(prefix="online_report_"))
     shots.mkdir(parents=True, exist_ok=True)
     payload_rows: list[dict[str, Any]] = [
-        {"payload": name, "spec": spec, "seeds": [], **{_key(*r): [] for r in RUNS}}
+        {"payload": name, "spec": spec, "seeds": [], "bound": [],
+         **{_key(*r): [] for r in RUNS}}
         for name, spec in PAYLOADS.items()]
     swap_rows: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -258,6 +312,9 @@ def main() -> None:
                 data = _record(root, f"t{trial}p{k}", spec, base + 1 + k, args.duration)
                 row = payload_rows[k]
                 row["seeds"].append(base + 1 + k)
+                twin = _record(root, f"t{trial}p{k}_exact", spec, base + 1 + k, args.duration,
+                               noise="none")
+                row["bound"].append(_bound(twin, cals["regressor"]))
                 for source, method, filtering in RUNS:
                     run = run_online(data, calibration=cals[filtering], source=source,
                                      method=method, filtering=filtering)
@@ -344,7 +401,7 @@ def main() -> None:
     path = write_result("online", {
         "args": vars(args), "payloads": payload_rows, "swaps": swap_rows,
         "cost_per_update_us": cost, "targets": targets, "browser": browser,
-        "calibrated_effort_noise_std_trial0": effort_noise,
+        "calibrated_effort_noise_std_trial0": effort_noise, "bound_at_s": BOUND_AT_S,
         "filter": _filter_facts(125.0),
         "screenshots": str(shots), "wall_s": time.perf_counter() - t_start})
     print("targets:", targets)
@@ -404,6 +461,44 @@ def _zcell(runs: list[dict[str, Any]]) -> str:
     return "–" if not z else f"{float(np.median(z)):.1f} ({max(z):.1f})"
 
 
+def _bound_lines(r: dict[str, Any]) -> list[str]:
+    """The information bound's table (medians over the trials)."""
+    if not all(row.get("bound") for row in r["payloads"]):
+        return []
+    at = r.get("bound_at_s", BOUND_AT_S)
+    lines = [f"How much the recordings allow: the Cramér–Rao bound of the mass std at {at:g} s"
+             " (the information of exact signals with the `realistic` sensor noise, white and"
+             " unfiltered; F/T: phi and the offsets unknown, the gripper known; efforts:"
+             " phi and the friction with the calibration's prior; no unbiased estimator does"
+             " better), and the earliest time from which 1.96 times it fits within 2 %,"
+             " median over the trials:", "",
+             f"| payload | F/T: bound at {at:g} s [% of m] / 1.96 bound within 2 % from [s] |"
+             f" efforts: bound at {at:g} s / 1.96 bound within 2 % from |", "|---|---|---|"]
+    for row in r["payloads"]:
+        b = row["bound"]
+        cells = []
+        for route in ("wrench", "effort"):
+            sd = float(np.median([x[f"{route}_std_pct_at"] for x in b]))
+            t95 = float(np.median([x[f"{route}_95pct_within_2pct_s"] for x in b]))
+            cells.append(f"{sd:.2f} / {_t(t95)}")
+        lines.append(f"| {row['payload']} | " + " | ".join(cells) + " |")
+    light = r["payloads"][0]
+    ks = {route: 2.0 / float(np.median([x[f"{route}_std_pct_at"] for x in light["bound"]]))
+          for route in ("wrench", "effort")}
+    lines += ["", f"For the {light['payload']}, 2 % is {ks['wrench']:.1f} (F/T) and"
+              f" {ks['effort']:.1f} (efforts) bound std at {at:g} s: even an efficient"
+              " (unbiased, Gaussian) estimator is then off by more than 2 % with probability"
+              f" {math.erfc(ks['wrench'] / math.sqrt(2)):.1%} and"
+              f" {math.erfc(ks['effort'] / math.sqrt(2)):.1%}."]
+    return lines
+
+
+def _rtls_gap(r: dict[str, Any]) -> float:
+    """Largest |final mass RTLS - RLS| [kg] on the effort route over the trials."""
+    return max(abs(a["final_mass_kg"] - b["final_mass_kg"]) for row in r["payloads"]
+               for a, b in zip(row["effort_rls"], row["effort_rtls"], strict=True))
+
+
 def _ratio(tg: dict[str, Any]) -> str:
     a = tg["mass_2pct_under_2s_effort_rls_signals"]["largest_median_s"]
     b = tg["mass_2pct_under_2s_effort_rls"]["largest_median_s"]
@@ -451,11 +546,12 @@ def _table(r: dict[str, Any]) -> str:
         " reported std of m, m cx, m cy, m cz (F/T RLS), the largest of the four, median"
         " (worst).", "",
         "| payload | F/T RLS: mass 2 % / 1 % / com 5 mm [s] | F/T RTLS: 2 % / 1 % / com [s] |"
-        " efforts RLS: 2 % / 1 % / com [s] | F/T RLS max z |", "|---|---|---|---|---|"]
+        " efforts RLS: 2 % / 1 % / com [s] | efforts RTLS: 2 % / 1 % / com [s] | F/T RLS max"
+        " z |", "|---|---|---|---|---|---|"]
     for row in r["payloads"]:
         lines.append(f"| {row['payload']} | {_stats_cell(row['wrench_rls'])} |"
                      f" {_stats_cell(row['wrench_rtls'])} | {_stats_cell(row['effort_rls'])} |"
-                     f" {_zcell(row['wrench_rls'])} |")
+                     f" {_stats_cell(row['effort_rtls'])} | {_zcell(row['wrench_rls'])} |")
 
     def verdict(key: str) -> str:
         t = tg[f"mass_2pct_under_2s_{key}"]
@@ -465,7 +561,11 @@ def _table(r: dict[str, Any]) -> str:
 
     lines += ["", "Target \"mass within 2 % in under 2 s of excitation motion\": F/T RLS "
               f"**{verdict('wrench_rls')}**; F/T RTLS **{verdict('wrench_rtls')}**; efforts"
-              f" RLS **{verdict('effort_rls')}**.", "",
+              f" RLS **{verdict('effort_rls')}**; efforts RTLS **{verdict('effort_rtls')}**.",
+              "", *_bound_lines(r), "",
+              "On the efforts the final RTLS and RLS masses differ by at most"
+              f" {_rtls_gap(r) * 1e3:.2f} g over the runs (the rows' own noise is small against"
+              " the efforts'), so their times mostly coincide to the 8 ms sample.", "",
               "The older preprocessing, the signals low-passed first and the rows built from"
               " them (`filtering=\"signals\"`), on the same recordings:", "",
               "| payload | F/T RLS, filtered signals | efforts RLS, filtered signals |",
@@ -548,7 +648,7 @@ def _table(r: dict[str, Any]) -> str:
             cells.append(f"{delay}, {_cell(d['convergence'][1])}")
         lines.append(f"| {row['swap']} | " + " | ".join(cells) + " |")
     for row in r["payloads"]:
-        for key in ("wrench_rls", "wrench_rtls", "effort_rls"):
+        for key in ("wrench_rls", "wrench_rtls", "effort_rls", "effort_rtls"):
             for d in row[key]:
                 runs += 1
                 false_alarms += d["false_alarms"]

@@ -101,3 +101,22 @@ def test_run_live_rezeroed_at_rest_on_a_drifting_unit(checkpoints: dict[str, Pat
     force = tared.info["isolation_rmse"]["Newton-Euler"]["force_rmse_N"]
     untared = raw.info["isolation_rmse"]["Newton-Euler"]["force_rmse_N"]
     assert force < 0.2 and force < 0.5 * untared, (force, untared)
+
+
+def test_live_identify_runs_the_online_estimator_on_the_stream(
+        checkpoints: dict[str, Path], tmp_path: Path) -> None:
+    """--identify: the online estimator over the live stream. Noise-free, on the F/T route
+    with the calibrated gripper it finds the payload; on the GP-isolated wrench it finds
+    what the batch fit of the same isolated stream finds (these tiny GPs isolate badly, so
+    that is the check, not the truth)."""
+    result = run_live(checkpoints["effort"], checkpoints["wrench"], trajectories=2, seed=3,
+                      out_dir=tmp_path, progress=False, calibration_s=5.0,
+                      payload="box:mass=1.0,size=0.1x0.1x0.1", identify=True)
+    ft = result.online["F/T, calibrated gripper subtracted"]
+    iso = result.online["the GP-isolated payload wrench"]
+    assert ft.convergence[0]["final_mass_error_pct"] < 1.0, ft.convergence
+    batch = result.payload_identified["serial"]["mass_kg"]
+    assert abs(float(iso.final.mass) - batch) < 0.02 * abs(batch) + 0.01, (iso.final, batch)
+    saved = json.loads((tmp_path / "live.json").read_text())
+    assert set(saved["online"]) == set(result.online)
+    assert "online identification, F/T" in result.table()

@@ -150,7 +150,7 @@ def _cmd_live(args: argparse.Namespace) -> int:
                           noise=args.noise, plant=args.plant, plant_seed=args.plant_seed,
                           robot=args.robot, base_frame=args.base_frame,
                           sensor_frame=args.sensor_frame, out_dir=args.out_dir,
-                          progress=not args.quiet, tare=args.tare)
+                          progress=not args.quiet, tare=args.tare, identify=args.identify)
     except (CheckpointError, ValueError, FileNotFoundError) as err:
         raise _ArgumentError(str(err).replace("\n", " ")) from err
     print(result.table())
@@ -178,6 +178,9 @@ def _add_live(sub: Any) -> None:
     p.add_argument("--tare", default="none", choices=("none", "rest"),
                    help="rest: re-zero the F/T sensor at each trajectory's starting rest "
                         "(a drifting sensor, --plant perturbed)")
+    p.add_argument("--identify", action="store_true",
+                   help="also identify the payload online over the live stream (F/T route "
+                        "and from the GP-isolated wrench): running estimate, convergence")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_live)
 

@@ -12,6 +12,14 @@ gripper-only excitation recording of the same plant (the baseline knows no groun
 either). Metrics (MAE/MSE/RMSE/R^2) per model and for the isolation, latency p50/p99, and,
 with a payload, the payload identified from each isolated wrench.
 
+With ``identify=True`` (``live --identify``) the online estimator
+(:func:`torch_payload.online.run_online`) also runs over the live stream, sample by sample:
+on the F/T route with the gripper calibrated on the gripper-only recording, and on the
+serial GP's isolated payload wrench (the study's learned route: the GPs give the gripper's
+wrench, the recursion identifies what is left). Its running estimate and the times until
+the mass stayed within 2 % and 1 % and the centre of mass within 5 mm are printed and
+saved.
+
 The models do not act on the robot, so executing a trajectory and then streaming its
 samples is the same as predicting while it runs; the samples are fed one by one all the
 same, so that the latency is a controller's.
@@ -49,10 +57,13 @@ class LiveResult:
     latency_ms: dict[str, dict[str, float]]
     payload_identified: dict[str, dict[str, float]] = field(default_factory=dict)
     info: dict[str, Any] = field(default_factory=dict)
+    #: ``live --identify``: the online runs (:class:`~torch_payload.online.OnlineRun`) by name
+    online: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return {"metrics": self.metrics, "latency_ms": self.latency_ms,
-                "payload_identified": self.payload_identified, "info": self.info}
+                "payload_identified": self.payload_identified, "info": self.info,
+                "online": {name: run.to_dict() for name, run in self.online.items()}}
 
     def table(self) -> str:
         lines = [f"{'':<28}{'MAE':>10}{'RMSE':>10}{'R^2':>10}"]
@@ -64,6 +75,9 @@ class LiveResult:
             lines.append(f"payload from {name}: mass {err['mass_kg']:.4f} kg "
                          f"(error {err['mass_error_pct']:.2f} %), centre of mass error "
                          f"{err['com_error_mm']:.1f} mm")
+        for name, run in self.online.items():
+            lines += ["", f"online identification, {name}:", run.running(every_s=1.0),
+                      run.summary()]
         return "\n".join(lines)
 
 
@@ -169,6 +183,7 @@ def run_live(
     progress: bool = True,
     calibration_s: float = 20.0,
     tare: str = "none",
+    identify: bool = False,
 ) -> LiveResult:
     """Run the live evaluation (module docstring) and write ``live.json`` + ``live.png``.
 
@@ -177,7 +192,9 @@ def run_live(
     live trajectory's starting rest against that gripper (:mod:`torch_payload.tare`; with a
     payload, from a gripper-only run of the same trajectories, the rest before the grasp),
     for a sensor whose offset drifts (``--plant perturbed``); the wrench model should then be
-    trained on data re-zeroed the same way (``torch-payload tare``).
+    trained on data re-zeroed the same way (``torch-payload tare``). ``identify=True`` adds
+    the online identification over the live stream (module docstring; :attr:`LiveResult.
+    online`).
     """
     if tare not in ("none", "rest"):
         raise ValueError(f"--tare: expected none or rest, got {tare!r}")
@@ -270,9 +287,33 @@ def run_live(
                 "mass_error_pct": float(100 * abs(est.mass - truth.mass) / truth.mass),
                 "com_error_mm": float(1000 * torch.linalg.vector_norm(est.com - truth.com)),
             }
+    if identify:
+        result.online = _online(ds, res["serial_isolated"], cal_path, robot, frames)
     (out / "live.json").write_text(json.dumps(result.to_dict(), indent=1))
     _figure(ds, res, truth_payload, out / "live.png")
     return result
+
+
+def _online(ds: Dataset, isolated: torch.Tensor, cal_path: Path, robot: str | None,
+            frames: tuple[str, str]) -> dict[str, Any]:
+    """The online estimator over the live stream: the F/T route with the calibrated gripper,
+    and the GP-isolated payload wrench (the wrench column replaced by it, no gripper left to
+    subtract; F/T offsets still unknowns, since the GPs' own offset is a mean)."""
+    from torch_payload.online import calibrate, run_online
+
+    base_frame, sensor_frame = frames
+    kw: dict[str, Any] = {"robot": robot, "base_frame": base_frame,
+                          "sensor_frame": sensor_frame}
+    cal = calibrate(cal_path, effort=False, **kw)
+    frame = ds.frame.copy()
+    frame[list(WRENCH_COLUMNS)] = isolated.to(torch.float64).numpy()
+    iso = Dataset(frame, ds.metadata)
+    nothing = InertialParameters(torch.zeros(10, dtype=torch.float64))
+    return {
+        "F/T, calibrated gripper subtracted": run_online(ds, calibration=cal, **kw),
+        "the GP-isolated payload wrench": run_online(iso, calibration=cal,
+                                                     phi_gripper=nothing, **kw),
+    }
 
 
 def _figure(ds: Dataset, res: dict[str, Any], truth: torch.Tensor, path: Path) -> None:

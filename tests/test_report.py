@@ -54,8 +54,10 @@ def test_report_is_written_self_contained_and_names_the_payload(rec: dict[str, P
                     "The identified payload", "The online estimate over time"):
         assert heading in text
     pngs = images(text)
-    # TCP path, wrench, efforts, parameters, convergence
-    assert len(pngs) == 5
+    # TCP path, wrench, efforts, parameters, convergence of the two online runs (F/T,
+    # efforts only)
+    assert len(pngs) == 6
+    assert "online (RLS, efforts only)" in text
     for png in pngs:
         assert png.startswith(PNG_SIGNATURE)
         arr = mpimg.imread(io.BytesIO(png), format="png")  # decodes, or raises

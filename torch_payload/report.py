@@ -71,7 +71,8 @@ def write_report(
             objects, as a mapping ``{label: result}`` or a sequence. Default: a batch OLS
             identification (:func:`~torch_payload.identify.identify_payload`) and an
             online RLS run (:func:`~torch_payload.online.run_online`), both with
-            ``calibration`` when given.
+            ``calibration`` when given; with it also the online run from the joint efforts
+            alone.
         out: the HTML file to write (written to a temporary file, then renamed).
         calibration: a gripper-only recording: the payload alone is identified.
         robot: the URDF the recording was made with (default: the shipped UR5).
@@ -95,6 +96,10 @@ def write_report(
                                                   sensor_frame=sensor_frame),
                   "online (RLS)": run_online(ds, calibration=calibration, robot=robot,
                                              base_frame=base_frame, sensor_frame=sensor_frame)}
+        if calibration is not None:  # the friction needs the gripper-only recording
+            models["online (RLS, efforts only)"] = run_online(
+                ds, calibration=calibration, source="effort", robot=robot,
+                base_frame=base_frame, sensor_frame=sensor_frame)
     items = list(models.items()) if isinstance(models, Mapping) else [
         (f"model {i}", m) for i, m in enumerate(models)]
     batch = [(k, m) for k, m in items if isinstance(m, Identified)]

@@ -272,7 +272,7 @@ def _screenshot(html: Path, png: Path) -> str:
         cmd = [exe, "--headless", "--no-sandbox", "--disable-gpu",
                "--disable-background-networking", "--disable-component-update",
                "--disable-sync", "--no-first-run", f"--user-data-dir={profile}",
-               "--hide-scrollbars", "--window-size=1200,6400", f"--screenshot={png}",
+               "--hide-scrollbars", "--window-size=1200,8000", f"--screenshot={png}",
                html.resolve().as_uri()]
         res = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
     if res.returncode != 0 or not png.exists():

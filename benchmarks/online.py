@@ -6,8 +6,8 @@ For payloads of 0.5, 1, 2 and 4 kg, each on its own ``excitation`` recording of
 ``--duration`` seconds with ``realistic`` noise, after a batch calibration of the gripper on
 a gripper-only recording (realistic too, another seed, so other F/T offsets): the seconds,
 from the start of the recording, until the online mass estimate stayed within 2 % and 1 %
-of the truth and the centre of mass within 5 mm, for RLS and RTLS on the F/T route and RLS
-on the effort route (the recordings start at rest; the motion fades in over its first 2 s,
+of the truth and the centre of mass within 5 mm, for RLS and RTLS on the F/T route and on
+the effort route (the recordings start at rest; the motion fades in over its first 2 s,
 so "seconds of excitation motion" and "seconds of recording" are the same clock here).
 ``--trials`` independent sets of recordings (calibration and payloads, other seeds): one
 recording's time is one draw of a noisy statistic, so the table gives the median and the
@@ -78,8 +78,9 @@ SWAPS = {
 #: The issue's targets: mass within 2 % in under 2 s of motion; an update under 100 us.
 TARGET_MASS_2PCT_S = 2.0
 TARGET_UPDATE_US = 100.0
-#: (source, method, filtering) of the convergence table; the first three are the defaults'
-#: and also run on the swaps, the last two the older preprocessing for comparison.
+#: (source, method, filtering) of the convergence table: the default preprocessing for RLS
+#: and RTLS on both routes (the first three also run on the swaps), then the older
+#: preprocessing for comparison.
 RUNS = (("wrench", "rls", "regressor"), ("wrench", "rtls", "regressor"),
         ("effort", "rls", "regressor"), ("effort", "rtls", "regressor"),
         ("wrench", "rls", "signals"), ("effort", "rls", "signals"))
@@ -140,10 +141,14 @@ def _bound(noise_free: Path, cal: Calibration) -> dict[str, float]:
         info = np.cumsum(np.einsum("nkp,nkq->npq", Aw, Aw), 0) + prior
         std_m = np.full(len(t), math.inf)
         for i in range(0, len(t), 5):
-            lam, vec = np.linalg.eigh(info[i])
-            if lam[0] <= 1e-10 * lam[-1]:  # not all unknowns determined yet: no bound
+            d = np.sqrt(np.diag(info[i]))
+            if not (d > 0).all():
                 continue
-            std_m[i] = math.sqrt(float((vec[0] ** 2 / lam).sum()))
+            # rank test on the unit-free (diagonally scaled) information: kg, kg m, ...
+            lam, vec = np.linalg.eigh(info[i] / np.outer(d, d))
+            if lam[0] <= 1e-12 * lam[-1]:  # not all unknowns determined yet: no bound
+                continue
+            std_m[i] = math.sqrt(float((vec[0] ** 2 / lam).sum())) / d[0]
         i_at = min(int(np.searchsorted(t, BOUND_AT_S)) // 5 * 5, len(t) - 1)
         ok = np.flatnonzero(1.96 * std_m <= 0.02 * m)
         out[f"{route}_std_pct_at"] = 100 * std_m[i_at] / m
@@ -466,12 +471,15 @@ def _bound_lines(r: dict[str, Any]) -> list[str]:
     if not all(row.get("bound") for row in r["payloads"]):
         return []
     at = r.get("bound_at_s", BOUND_AT_S)
-    lines = [f"How much the recordings allow: the Cramér–Rao bound of the mass std at {at:g} s"
-             " (the information of exact signals with the `realistic` sensor noise, white and"
-             " unfiltered; F/T: phi and the offsets unknown, the gripper known; efforts:"
-             " phi and the friction with the calibration's prior; no unbiased estimator does"
-             " better), and the earliest time from which 1.96 times it fits within 2 %,"
-             " median over the trials:", "",
+    lines = [f"A lower bound on the mass std at {at:g} s: the Cramér–Rao bound of the rows"
+             " built from *exact* signals with the `realistic` sensor noise, white and"
+             " unfiltered (F/T: phi and the offsets unknown, the gripper known; efforts: phi and"
+             " the friction with the calibration's prior, which makes it the Bayesian (van"
+             " Trees) bound). It leaves out the noise of the rows themselves (the"
+             " differentiated qd), so it is optimistic, the more so on the efforts: there the"
+             " calibrated residual std of joints 1-3 is"
+             f" {_excess(r)} times that of the filtered sensor noise alone. With the earliest"
+             " time from which 1.96 times it fits within 2 %, median over the trials:", "",
              f"| payload | F/T: bound at {at:g} s [% of m] / 1.96 bound within 2 % from [s] |"
              f" efforts: bound at {at:g} s / 1.96 bound within 2 % from |", "|---|---|---|"]
     for row in r["payloads"]:
@@ -487,10 +495,24 @@ def _bound_lines(r: dict[str, Any]) -> list[str]:
           for route in ("wrench", "effort")}
     lines += ["", f"For the {light['payload']}, 2 % is {ks['wrench']:.1f} (F/T) and"
               f" {ks['effort']:.1f} (efforts) bound std at {at:g} s: even an efficient"
-              " (unbiased, Gaussian) estimator is then off by more than 2 % with probability"
+              " (unbiased, Gaussian) estimator is then off by more than 2 % with probability at"
+              " least"
               f" {math.erfc(ks['wrench'] / math.sqrt(2)):.1%} and"
               f" {math.erfc(ks['effort'] / math.sqrt(2)):.1%}."]
     return lines
+
+
+def _excess(r: dict[str, Any]) -> str:
+    """Calibrated effort residual std of joints 1-3 over the filtered sensor noise's."""
+    en = r.get("calibrated_effort_noise_std_trial0", {}).get("regressor", [])
+    infl = r.get("filter", {}).get("inflation", math.nan)
+    if len(en) < 3 or not math.isfinite(infl):
+        return "?"
+    from torch_payload.sim.noise import NoiseModel
+
+    raw = NoiseModel.from_name("realistic").effort_std
+    ratios = [en[j] / (raw[j] / math.sqrt(infl)) for j in range(3)]
+    return f"{min(ratios):.1f}-{max(ratios):.1f}"
 
 
 def _rtls_gap(r: dict[str, Any]) -> float:
@@ -564,8 +586,8 @@ def _table(r: dict[str, Any]) -> str:
               f" RLS **{verdict('effort_rls')}**; efforts RTLS **{verdict('effort_rtls')}**.",
               "", *_bound_lines(r), "",
               "On the efforts the final RTLS and RLS masses differ by at most"
-              f" {_rtls_gap(r) * 1e3:.2f} g over the runs (the rows' own noise is small against"
-              " the efforts'), so their times mostly coincide to the 8 ms sample.", "",
+              f" {_rtls_gap(r) * 1e3:.2f} g over the runs, so their times mostly coincide to the"
+              " 8 ms sample.", "",
               "The older preprocessing, the signals low-passed first and the rows built from"
               " them (`filtering=\"signals\"`), on the same recordings:", "",
               "| payload | F/T RLS, filtered signals | efforts RLS, filtered signals |",

@@ -72,8 +72,15 @@ def test_mismatched_models_are_refused(checkpoints: dict[str, Path]) -> None:
 def test_run_live_writes_metrics_and_the_baseline_isolates_zero(
         checkpoints: dict[str, Path], tmp_path: Path) -> None:
     result = run_live(checkpoints["effort"], checkpoints["wrench"], trajectories=2, seed=3,
-                      out_dir=tmp_path, progress=False, calibration_s=5.0)
-    saved = json.loads((tmp_path / "live.json").read_text())
+                      out_dir=tmp_path, progress=False, calibration_s=5.0, identify=True)
+
+    def no_nan(token: str) -> None:
+        raise AssertionError(f"live.json is not strict JSON: {token}")
+
+    saved = json.loads((tmp_path / "live.json").read_text(), parse_constant=no_nan)
+    # no payload: the online runs estimate (near) nothing, and have no errors to score
+    ft = saved["online"]["F/T, calibrated gripper subtracted"]
+    assert abs(ft["final_mass_kg"]) < 0.05 and ft["convergence"][0]["truth"] is None
     assert (tmp_path / "live.png").stat().st_size > 1000
     assert set(saved["metrics"]) == set(result.metrics)
     # noise-free gripper-only data and a gripper phi identified from noise-free data: the
@@ -113,7 +120,7 @@ def test_live_identify_runs_the_online_estimator_on_the_stream(
                       out_dir=tmp_path, progress=False, calibration_s=5.0,
                       payload="box:mass=1.0,size=0.1x0.1x0.1", identify=True)
     ft = result.online["F/T, calibrated gripper subtracted"]
-    iso = result.online["the GP-isolated payload wrench"]
+    iso = result.online["the GP-isolated payload wrench (std without the GPs' error)"]
     assert ft.convergence[0]["final_mass_error_pct"] < 1.0, ft.convergence
     batch = result.payload_identified["serial"]["mass_kg"]
     assert abs(float(iso.final.mass) - batch) < 0.02 * abs(batch) + 0.01, (iso.final, batch)

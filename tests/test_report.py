@@ -95,3 +95,20 @@ def test_cli_report(rec: dict[str, Path], tmp_path: Path,
     args = parser.parse_args(["report", "--data", str(tmp_path / "missing.parquet")])
     assert args.func(args) == 2
     assert "report: error:" in capsys.readouterr().err
+
+
+def test_report_with_a_calibration_that_cannot_calibrate_the_efforts(
+        rec: dict[str, Path], tmp_path: Path) -> None:
+    """A gripper-only Cartesian recording leaves a wrist joint (nearly) still: its friction
+    cannot be calibrated, so the report has the F/T online run and no efforts run, instead
+    of failing."""
+    from torch_payload.online import calibrate
+
+    cart = tmp_path / "cart.parquet"
+    generate_dataset(GenerationConfig(dataset="cartesian", trajectories=2, seed=5,
+                                      payload="none"), cart, progress=False)
+    with pytest.raises(ValueError, match="never move faster"):
+        calibrate(cart, effort=True)
+    out = write_report(rec["data"], out=tmp_path / "r.html", calibration=cart)
+    text = out.read_text(encoding="utf-8")
+    assert "online (RLS)" in text and "online (RLS, efforts only)" not in text

@@ -18,7 +18,8 @@ on the F/T route with the gripper calibrated on the gripper-only recording, and 
 serial GP's isolated payload wrench (the study's learned route: the GPs give the gripper's
 wrench, the recursion identifies what is left). Its running estimate and the times until
 the mass stayed within 2 % and 1 % and the centre of mass within 5 mm are printed and
-saved.
+saved. The GP route's std knows only the F/T sensor's noise, not the GPs' error, which is
+smooth and goes into the estimate instead: it is not an uncertainty of that route.
 
 The models do not act on the robot, so executing a trajectory and then streaming its
 samples is the same as predicting while it runs; the samples are fed one by one all the
@@ -61,9 +62,13 @@ class LiveResult:
     online: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"metrics": self.metrics, "latency_ms": self.latency_ms,
-                "payload_identified": self.payload_identified, "info": self.info,
-                "online": {name: run.to_dict() for name, run in self.online.items()}}
+        """Plain values for JSON; a metric that is undefined (R^2 of an isolation whose
+        truth is zero) is None, so that the file is strict JSON."""
+        from torch_payload.online import _json_safe
+
+        return _json_safe({"metrics": self.metrics, "latency_ms": self.latency_ms,
+                           "payload_identified": self.payload_identified, "info": self.info,
+                           "online": {name: run.to_dict() for name, run in self.online.items()}})
 
     def table(self) -> str:
         lines = [f"{'':<28}{'MAE':>10}{'RMSE':>10}{'R^2':>10}"]
@@ -311,8 +316,8 @@ def _online(ds: Dataset, isolated: torch.Tensor, cal_path: Path, robot: str | No
     nothing = InertialParameters(torch.zeros(10, dtype=torch.float64))
     return {
         "F/T, calibrated gripper subtracted": run_online(ds, calibration=cal, **kw),
-        "the GP-isolated payload wrench": run_online(iso, calibration=cal,
-                                                     phi_gripper=nothing, **kw),
+        "the GP-isolated payload wrench (std without the GPs' error)": run_online(
+            iso, calibration=cal, phi_gripper=nothing, **kw),
     }
 
 

@@ -715,7 +715,7 @@ class OnlineRun:
         if history:
             out["t"] = self.t.tolist()
             out["estimate"] = self.estimate.tolist()
-        return out
+        return _json_safe(out)
 
     def running(self, every_s: float = 1.0) -> str:
         """The running estimate, one line per ``every_s`` seconds of stream time (the first
@@ -1098,6 +1098,18 @@ def _score(run: OnlineRun) -> None:
 
 
 # ====================================================================== helpers
+def _json_safe(x: Any) -> Any:
+    """``x`` with every non-finite float (a segment without payload has no errors) as None,
+    so that ``json.dumps`` writes strict JSON (null, not NaN)."""
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    if isinstance(x, dict):
+        return {k: _json_safe(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_json_safe(v) for v in x]
+    return x
+
+
 def _as_dataset(data: Dataset | str | Path, name: str) -> Dataset:
     if isinstance(data, Dataset):
         return data

@@ -72,7 +72,8 @@ def write_report(
             identification (:func:`~torch_payload.identify.identify_payload`) and an
             online RLS run (:func:`~torch_payload.online.run_online`), both with
             ``calibration`` when given; with it also the online run from the joint efforts
-            alone.
+            alone, when the calibration recording moves every joint (its friction is
+            calibrated from it).
         out: the HTML file to write (written to a temporary file, then renamed).
         calibration: a gripper-only recording: the payload alone is identified.
         robot: the URDF the recording was made with (default: the shipped UR5).
@@ -85,21 +86,32 @@ def write_report(
             another robot.
     """
     from torch_payload.identify import Identified, identify_payload
-    from torch_payload.online import OnlineRun, _as_dataset, _check_robot, _robot_text, run_online
+    from torch_payload.online import (
+        OnlineRun,
+        _as_dataset,
+        _check_robot,
+        _robot_text,
+        calibrate,
+        run_online,
+    )
 
     ds = _as_dataset(data, "data")
     text = _robot_text(robot)
     _check_robot(ds, text, "data")
     if models is None:
-        models = {"batch (OLS)": identify_payload(ds, calibration=calibration, robot=robot,
-                                                  base_frame=base_frame,
-                                                  sensor_frame=sensor_frame),
-                  "online (RLS)": run_online(ds, calibration=calibration, robot=robot,
-                                             base_frame=base_frame, sensor_frame=sensor_frame)}
-        if calibration is not None:  # the friction needs the gripper-only recording
-            models["online (RLS, efforts only)"] = run_online(
-                ds, calibration=calibration, source="effort", robot=robot,
-                base_frame=base_frame, sensor_frame=sensor_frame)
+        frames: dict[str, Any] = {"robot": robot, "base_frame": base_frame,
+                                  "sensor_frame": sensor_frame}
+        cal = None
+        if calibration is not None:  # once, for both online runs
+            try:
+                cal = calibrate(calibration, effort=True, **frames)
+            except ValueError:  # a joint that never moves there: no friction, F/T only
+                cal = calibrate(calibration, effort=False, **frames)
+        models = {"batch (OLS)": identify_payload(ds, calibration=calibration, **frames),
+                  "online (RLS)": run_online(ds, calibration=cal, **frames)}
+        if cal is not None and cal.friction is not None:
+            models["online (RLS, efforts only)"] = run_online(ds, calibration=cal,
+                                                              source="effort", **frames)
     items = list(models.items()) if isinstance(models, Mapping) else [
         (f"model {i}", m) for i, m in enumerate(models)]
     batch = [(k, m) for k, m in items if isinstance(m, Identified)]

@@ -145,6 +145,11 @@ def _sos(rate_hz: float, cutoff_hz: float, order: int) -> _Array:
     return sos
 
 
+def _check_start(start: str) -> None:
+    if start not in ("rest", "zero"):
+        raise ValueError(f"start: expected 'rest' or 'zero', got {start!r}")
+
+
 def causal_lowpass(x: npt.ArrayLike, rate_hz: float, cutoff_hz: float = DEFAULT_CUTOFF_HZ,
                    *, order: int = DEFAULT_ORDER, start: str = "rest") -> _Array:
     """Forward-only Butterworth low-pass of one trajectory, started at rest on ``x[0]``
@@ -170,8 +175,7 @@ def causal_lowpass(x: npt.ArrayLike, rate_hz: float, cutoff_hz: float = DEFAULT_
     arr = np.asarray(x, dtype=np.float64)
     if arr.ndim == 0 or len(arr) == 0:
         raise ValueError(f"x: expected (N, ...) with N >= 1, got shape {arr.shape}")
-    if start not in ("rest", "zero"):
-        raise ValueError(f"start: expected 'rest' or 'zero', got {start!r}")
+    _check_start(start)
     sos = _sos(rate_hz, cutoff_hz, order)
     zi = _sps.sosfilt_zi(sos)  # (sections, 2) for a unit step
     zi = zi.reshape(zi.shape + (1,) * (arr.ndim - 1)) * (arr[0] if start == "rest"
@@ -218,8 +222,7 @@ class StreamingLowpass:
 
     def __init__(self, n_channels: int, rate_hz: float, cutoff_hz: float = DEFAULT_CUTOFF_HZ,
                  *, order: int = DEFAULT_ORDER, start: str = "rest") -> None:
-        if start not in ("rest", "zero"):
-            raise ValueError(f"start: expected 'rest' or 'zero', got {start!r}")
+        _check_start(start)
         self._sos = _sos(rate_hz, cutoff_hz, order)
         self._zi_unit = _sps.sosfilt_zi(self._sos) * (1.0 if start == "rest" else 0.0)
         self._z = np.zeros((len(self._sos), 2, int(n_channels)))
@@ -459,18 +462,21 @@ def calibrate(
             dyn = _robot_dynamics(text, base_frame, sensor_frame)
             chain = _chain_dynamics(text, base_frame, sensor_frame)
             inflation = filter_variance_inflation(ds.metadata.sample_rate_hz, cutoff_hz)
+            # the gripper-only recording: no payload columns; only the friction columns
+            # depend on the Coulomb smoothing
+            _, y, moving = _effort_stream_rows(chain, sig_c)
+            # the samples that count: where the filtered rows come mostly from moving
+            # samples (the mask through the same filter)
+            counted = (sig_c.filter_rows(moving) > 0.5).astype(np.float64)
+            still = [dyn.joint_names[j] for j in np.flatnonzero(counted.sum(0) == 0)]
+            if still:
+                raise ValueError(
+                    f"calibration: joint(s) {', '.join(still)} never move faster than "
+                    f"{EFFORT_MIN_SPEED:g} rad/s in the recording, so their friction "
+                    "cannot be calibrated; record a motion that moves every joint")
             best: tuple[float, float, _Array, _Array, _Array] | None = None
             for vc in COULOMB_VELOCITY_CANDIDATES:
-                A, y, moving = _effort_stream_rows(dyn, chain, sig_c, vc, payload=False)
-                # the samples that count: where the filtered rows come mostly from moving
-                # samples (the mask through the same filter)
-                counted = (sig_c.filter_rows(moving) > 0.5).astype(np.float64)
-                still = [dyn.joint_names[j] for j in np.flatnonzero(counted.sum(0) == 0)]
-                if still:
-                    raise ValueError(
-                        f"calibration: joint(s) {', '.join(still)} never move faster than "
-                        f"{EFFORT_MIN_SPEED:g} rad/s in the recording, so their friction "
-                        "cannot be calibrated; record a motion that moves every joint")
+                A = _friction_rows(dyn, sig_c, moving, vc)
                 theta, e_var, cov = _weighted_fit(A, y, counted)
                 rss = float((e_var * counted.sum(0)).sum())
                 if best is None or rss < best[0]:
@@ -537,27 +543,32 @@ def _chain_dynamics(text: str, base: str, sensor: str) -> Any:
     return ChainDynamics(6, text, base_frame=base, sensor_frame=sensor)
 
 
-def _effort_stream_rows(dyn: Any, chain: Any, sig: OnlineSignals, coulomb_velocity: float, *,
-                        payload: bool = True) -> tuple[_Array, _Array, _Array]:
-    """The effort route's rows (N, 6, 10 + 12) (payload and friction columns; friction only
-    with ``payload=False``), against the efforts minus the URDF's torques, with a joint's
-    row zero while it is slower than :data:`EFFORT_MIN_SPEED`, both through the pending
-    row filter (a weight applied to both sides before a linear filter keeps the equation).
+def _effort_stream_rows(chain: Any, sig: OnlineSignals
+                        ) -> tuple[_Array, _Array, _Array]:
+    """The effort route's payload rows (N, 6, 10) against the efforts minus the URDF's
+    torques, with a joint's row zero while it is slower than :data:`EFFORT_MIN_SPEED`, both
+    through the pending row filter (a weight applied to both sides before a linear filter
+    keeps the equation); the friction columns that go with them: :func:`_friction_rows`.
     The physics is the one-pass ``chain`` (:class:`~torch_payload.kinematics.ChainDynamics`,
-    tested equal to ``dyn``'s link-by-link model): ~0.6 ms per sample instead of ~6.
+    tested equal to the link-by-link ``RobotDynamics``): ~0.6 ms per sample instead of ~6.
 
     Returns:
-        rows, measurements, and the (N, 6) 0/1 mask of the samples that counted.
+        payload rows, measurements, and the (N, 6) 0/1 mask of the samples that counted.
     """
     q, qd, qdd = (torch.from_numpy(v) for v in (sig.q, sig.qd, sig.qdd))
-    F = dyn.friction_regressor(qd, coulomb_velocity=coulomb_velocity)
     tau, Yp = chain.effort_terms(q, qd, qdd)
-    A = torch.cat((Yp, F), -1) if payload else F
-    y = torch.from_numpy(sig.effort) - tau
     moving = (qd.abs() >= EFFORT_MIN_SPEED).to(torch.float64)  # rows the model explains
-    A, y = A * moving[..., None], y * moving
-    return (np.ascontiguousarray(sig.filter_rows(A.numpy())),
+    y = (torch.from_numpy(sig.effort) - tau) * moving
+    return (np.ascontiguousarray(sig.filter_rows((Yp * moving[..., None]).numpy())),
             np.ascontiguousarray(sig.filter_rows(y.numpy())), moving.numpy())
+
+
+def _friction_rows(dyn: Any, sig: OnlineSignals, moving: _Array, coulomb_velocity: float
+                   ) -> _Array:
+    """The friction columns (N, 6, 12) of :func:`_effort_stream_rows`' rows, the same mask
+    and filter (the filter acts column by column, so they can be built apart)."""
+    F = dyn.friction_regressor(torch.from_numpy(sig.qd), coulomb_velocity=coulomb_velocity)
+    return np.ascontiguousarray(sig.filter_rows(F.numpy() * moving[..., None]))
 
 
 # ====================================================================== payload swaps
@@ -881,8 +892,9 @@ def run_online(
     lam = forgetting_factor(memory_s, rate)
     det = detector if detector is not None else (ChangeDetector(6, rate) if detect else None)
 
-    cal_cutoff = None if cal is None else cal.cutoff_hz
-    cal_zero_phase = cal is not None and cal.filtering == "signals"
+    # the variance inflation of the filter whose residuals gave the calibrated noise std
+    inflation = (1.0 if cal is None else filter_variance_inflation(
+        rate, cal.cutoff_hz, zero_phase=cal.filtering == "signals"))
     if source == "wrench":
         noise_from_calibration = (noise_std is None and cal is not None
                                   and bool(cal.wrench_noise_std))
@@ -906,9 +918,7 @@ def run_online(
         # Calibration.friction_std is the coefficients' std (filtered residuals' correlation
         # included); the recursion weighs samples as independent, so it works in a scale
         # 1 / inflation of the truth (undone on the reported std below): so must its prior
-        fr_scale = (1.0 / math.sqrt(filter_variance_inflation(
-            rate, cal.cutoff_hz, zero_phase=cal.filtering == "signals"))
-            if noise_from_calibration else 1.0)
+        fr_scale = 1.0 / math.sqrt(inflation) if noise_from_calibration else 1.0
         est = effort_estimator(noise_std=ns, friction_mean=cal.friction,
                                friction_std=[v * fr_scale for v in cal.friction_std],
                                friction_names=dyn.friction_names,
@@ -936,7 +946,9 @@ def run_online(
             A, y = _wrench_stream_rows(kin, sig, phi_g)
         else:
             assert cal is not None  # checked above: the effort source needs one
-            A, y, _ = _effort_stream_rows(dyn, chain, sig, cal.coulomb_velocity)
+            Yp, y, moving = _effort_stream_rows(chain, sig)
+            A = np.concatenate((Yp, _friction_rows(dyn, sig, moving, cal.coulomb_velocity)),
+                               -1)
         # stream time: trajectories and recordings back to back, one sample apart
         t = np.empty_like(sig.t)
         tids = sig.trajectory_id
@@ -975,7 +987,7 @@ def run_online(
     # A new recording may be a new session of the sensor too (the simulator draws the F/T
     # offsets per recording; a real sensor may have been re-zeroed in between): an alarm
     # within SESSION_REOPEN_S of a recording's start reopens the offsets as well as the body.
-    starts = np.cumsum([len(a) for a in A_parts])[:-1]
+    starts = {int(i) for i in np.cumsum([len(a) for a in A_parts])[:-1]}
     offset_cols = list(range(10, 16)) if source == "wrench" else []
     window = round(SESSION_REOPEN_S * rate)
     session_open_until = -1
@@ -999,7 +1011,7 @@ def run_online(
     if noise_from_calibration:
         # the weights are the std of filtered residuals (calibrate()): see
         # filter_variance_inflation; a user's noise_std is taken as raw sensor noise
-        std *= math.sqrt(filter_variance_inflation(rate, cal_cutoff, zero_phase=cal_zero_phase))
+        std *= math.sqrt(inflation)
     # residuals larger than the weights say (model error that grows with the held body:
     # the differentiated acceleration's noise times its mass): the covariance scaled by
     # the reduced chi-square of the residuals so far, as a batch fit scales by its

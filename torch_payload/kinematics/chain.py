@@ -45,7 +45,11 @@ from torch import nn
 
 from torch_payload.constants import GRAVITY
 from torch_payload.kinematics._checks import joint_like, joint_tensor
-from torch_payload.kinematics.dynamics import RobotDynamics
+from torch_payload.kinematics.dynamics import (
+    RobotDynamics,
+    check_coulomb_velocity,
+    coulomb_term,
+)
 from torch_payload.kinematics.sensor_kinematics import SensorKinematics
 from torch_payload.rigid_body.newton_euler import predict_wrench, regressor
 
@@ -193,15 +197,12 @@ class ChainDynamics(nn.Module):
         Returns:
             ``(*batch, n)`` [N m], float64.
         """
-        if not coulomb_velocity >= 0:
-            raise ValueError(f"coulomb_velocity: expected >= 0 rad/s, got {coulomb_velocity}")
+        check_coulomb_velocity(coulomb_velocity)
         qt, qdt, qddt, batch = self._states(q, qd, qdd)
         tau = (self.chain_torques(self.chain_state(qt, qdt, qddt)) + self.rotor_inertia * qddt
                + self.damping * qdt)
         if friction:
-            coulomb = (torch.sign(qdt) if coulomb_velocity == 0.0
-                       else torch.tanh(qdt / coulomb_velocity))
-            tau = tau + self.friction * coulomb
+            tau = tau + self.friction * coulomb_term(qdt, coulomb_velocity)
         return tau.reshape(*batch, self.n_joints)
 
     def payload_regressor(self, q: torch.Tensor | ArrayLike, qd: torch.Tensor | ArrayLike,

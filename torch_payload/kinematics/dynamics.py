@@ -60,6 +60,20 @@ from torch_payload.rigid_body.newton_euler import regressor
 __all__ = ["RobotDynamics"]
 
 
+def check_coulomb_velocity(coulomb_velocity: float) -> float:
+    """``coulomb_velocity`` as a float, refused below 0 (NaN included)."""
+    if not coulomb_velocity >= 0:
+        raise ValueError(f"coulomb_velocity: expected >= 0 rad/s, got {coulomb_velocity}")
+    return float(coulomb_velocity)
+
+
+def coulomb_term(qd: torch.Tensor, coulomb_velocity: float) -> torch.Tensor:
+    r"""The Coulomb friction's shape: :math:`\mathrm{sign}(\dot q)` for ``coulomb_velocity``
+    0, else :math:`\tanh(\dot q / v_c)` (a soft friction, as MuJoCo's ``frictionloss``, goes
+    through zero smoothly)."""
+    vc = check_coulomb_velocity(coulomb_velocity)
+    return torch.sign(qd) if vc == 0.0 else torch.tanh(qd / vc)
+
 
 @dataclass(frozen=True)
 class _Link:
@@ -481,11 +495,8 @@ class RobotDynamics:
             ``(*batch, n, 2 n)`` [rad/s, 1].
         """
         qdt = self._joint_tensor("qd", qd)
-        if not coulomb_velocity >= 0:
-            raise ValueError(f"coulomb_velocity: expected >= 0 rad/s, got {coulomb_velocity}")
         n = self.n_joints
-        coulomb = torch.sign(qdt) if coulomb_velocity == 0 else torch.tanh(qdt / coulomb_velocity)
-        cols = torch.stack((qdt, coulomb), -1)  # (*batch, n, 2)
+        cols = torch.stack((qdt, coulomb_term(qdt, coulomb_velocity)), -1)  # (*batch, n, 2)
         eye = torch.eye(n, dtype=qdt.dtype, device=qdt.device)
         return (eye[:, :, None] * cols[..., None, :]).reshape(*qdt.shape[:-1], n, 2 * n)
 

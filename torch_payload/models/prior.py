@@ -72,6 +72,7 @@ from torch_payload.datasets import (
     robot_hash,
 )
 from torch_payload.kinematics.chain import ChainDynamics, urdf_bytes
+from torch_payload.kinematics.dynamics import check_coulomb_velocity, coulomb_term
 from torch_payload.models.features import FeatureSet
 from torch_payload.rigid_body import predict_wrench, regressor
 
@@ -159,10 +160,8 @@ class RigidBodyPrior(ChainDynamics):
         #: what :meth:`calibrate` changed (None until it ran); not in the state_dict, the
         #: buffers it changed are
         self.calibration: dict[str, object] | None = None
-        if not coulomb_velocity >= 0:
-            raise ValueError(f"coulomb_velocity: expected >= 0 rad/s, got {coulomb_velocity}")
         self.feature_set = feature_set
-        self._coulomb_velocity0 = float(coulomb_velocity)
+        self._coulomb_velocity0 = check_coulomb_velocity(coulomb_velocity)
         #: :func:`~torch_payload.datasets.robot_hash` of the URDF it was built from (the
         #: data files' ``robot_hash``); None until built, not in the state_dict.
         self.robot_hash: str | None = None
@@ -227,10 +226,8 @@ class RigidBodyPrior(ChainDynamics):
         chain = self.chain_state(q, qd, qdd)
         effort = wrench = None
         if self._needs_effort:
-            vc = self.coulomb_velocity
-            coulomb = torch.sign(qd) if float(vc) == 0.0 else torch.tanh(qd / vc)
-            effort = (self.chain_torques(chain) + self.rotor_inertia * qdd
-                      + self.damping * qd + self.friction * coulomb)
+            effort = (self.chain_torques(chain) + self.rotor_inertia * qdd + self.damping * qd
+                      + self.friction * coulomb_term(qd, float(self.coulomb_velocity)))
         if self._needs_wrench:
             wrench = predict_wrench(self.phi_gripper, *self.mf_motion(chain), q.new_zeros(3))
         return effort, wrench

@@ -23,6 +23,7 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from torch_payload._cli_args import add_robot_arguments
 from torch_payload.import_cli import add_import_parser  # argparse only at import
 
 __all__ = ["main"]
@@ -124,9 +125,7 @@ def _add_identify(sub: Any) -> None:
                    help="gripper-only recording: identify the payload alone")
     p.add_argument("--source", default="wrench", choices=("wrench", "effort"))
     p.add_argument("--method", default="ols", choices=("ols", "tls", "consistent"))
-    p.add_argument("--robot", default=None, help="URDF (default: the shipped urdf/ur5.urdf)")
-    p.add_argument("--base-frame", default="base")
-    p.add_argument("--sensor-frame", default="ft_frame")
+    add_robot_arguments(p)
     p.add_argument("--cutoff", type=float, default=DEFAULT_CUTOFF_HZ,
                    help=f"low-pass cut-off [Hz] (default {DEFAULT_CUTOFF_HZ:g})")
     p.add_argument("--no-filter", action="store_true", help="use the recorded signals as they are")
@@ -171,9 +170,7 @@ def _add_live(sub: Any) -> None:
     p.add_argument("--noise", default="none")
     p.add_argument("--plant", default="nominal")
     p.add_argument("--plant-seed", type=int, default=0)
-    p.add_argument("--robot", default=None, help="URDF (default: the shipped urdf/ur5.urdf)")
-    p.add_argument("--base-frame", default="base")
-    p.add_argument("--sensor-frame", default="ft_frame")
+    add_robot_arguments(p)
     p.add_argument("--out-dir", default="data/live")
     p.add_argument("--tare", default="none", choices=("none", "rest"),
                    help="rest: re-zero the F/T sensor at each trajectory's starting rest "
@@ -219,9 +216,7 @@ def _add_tare(sub: Any) -> None:
                    help="gripper-only recording of the same trajectories (the rest before "
                         "the grasp), for a recording with a payload")
     p.add_argument("--out", required=True, help="the corrected recording (Parquet)")
-    p.add_argument("--robot", default=None, help="URDF (default: the shipped urdf/ur5.urdf)")
-    p.add_argument("--base-frame", default="base")
-    p.add_argument("--sensor-frame", default="ft_frame")
+    add_robot_arguments(p)
     p.set_defaults(func=_cmd_tare)
 
 

@@ -6,6 +6,8 @@ Numerical knobs (tolerances, jitter) are in :mod:`torch_payload.settings`.
 from __future__ import annotations
 
 __all__ = [
+    "DEFAULT_BASE_FRAME",
+    "DEFAULT_SENSOR_FRAME",
     "GRAVITY",
     "PHYSICS_RATE_HZ",
     "RECORD_RATE_HZ",
@@ -32,3 +34,9 @@ UR5_PAYLOAD_LIMIT_KG: float = 5.0
 #: joint_limits.yaml``, ros-industrial/universal_robot: 3.15 for every joint). The study
 #: drew its acceleration scaling factors against MoveIt's limits, so this is the base.
 UR5_JOINT_ACCELERATION_LIMIT: float = 3.15
+
+#: The measurement chain when ``base_frame`` / ``sensor_frame`` are not given: the links of
+#: the shipped URDFs (``urdf/README.md``), the defaults of ``identify``, ``live`` and
+#: :class:`~torch_payload.kinematics.SensorKinematics`.
+DEFAULT_BASE_FRAME: str = "base"
+DEFAULT_SENSOR_FRAME: str = "ft_frame"

@@ -24,6 +24,8 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from torch_payload._cli_args import add_robot_arguments
+
 if TYPE_CHECKING:
     import numpy as np
     import numpy.typing as npt
@@ -65,10 +67,8 @@ def add_import_parser(subparsers: Any) -> None:
     p.add_argument("--wrench", default=None,
                    help="a separate wrench CSV (time + force x/y/z + torque x/y/z); "
                         "required for ros unless --no-wrench")
-    p.add_argument("--robot", default=None,
-                   help="the URDF the recording was made with (default: urdf/ur5.urdf)")
-    p.add_argument("--base-frame", default="base")
-    p.add_argument("--sensor-frame", default="ft_frame")
+    add_robot_arguments(
+        p, robot_help="the URDF the recording was made with (default: urdf/ur5.urdf)")
     p.add_argument("--out", required=True, help="the Parquet file to write (atomically)")
     p.add_argument("--columns", default=None,
                    help="wide: the column mapping, 'key=value,...' or a YAML file (keys t, q, "

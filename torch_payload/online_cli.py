@@ -17,6 +17,8 @@ import math
 import sys
 from typing import Any
 
+from torch_payload._cli_args import add_robot_arguments
+
 __all__ = ["add_parsers", "run_identify_online", "run_report"]
 
 
@@ -92,9 +94,7 @@ def add_parsers(subparsers: Any) -> None:
     p.add_argument("--memory", type=float, default=10.0,
                    help="forgetting memory [s]; 0 for no forgetting (default 10)")
     p.add_argument("--no-detect", action="store_true", help="no payload-change detection")
-    p.add_argument("--robot", default=None, help="URDF (default: the shipped urdf/ur5.urdf)")
-    p.add_argument("--base-frame", default="base")
-    p.add_argument("--sensor-frame", default="ft_frame")
+    add_robot_arguments(p)
     p.add_argument("--cutoff", type=float, default=cutoff,
                    help=f"causal low-pass cut-off [Hz] (default {cutoff:g})")
     p.add_argument("--no-filter", action="store_true", help="use the recorded signals as they are")
@@ -117,9 +117,7 @@ def add_parsers(subparsers: Any) -> None:
     r.add_argument("--data", required=True, help="the recording (Parquet)")
     r.add_argument("--calibration", default=None, help="gripper-only recording")
     r.add_argument("--out", default="report.html", help="the HTML file to write")
-    r.add_argument("--robot", default=None, help="URDF (default: the shipped urdf/ur5.urdf)")
-    r.add_argument("--base-frame", default="base")
-    r.add_argument("--sensor-frame", default="ft_frame")
+    add_robot_arguments(r)
     r.add_argument("--trajectory", type=int, default=None,
                    help="trajectory id of the wrench/effort comparison (default: the first)")
     r.set_defaults(func=run_report)

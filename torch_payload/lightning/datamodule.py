@@ -47,6 +47,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, TensorDataset
 
+from torch_payload.constants import DEFAULT_BASE_FRAME, DEFAULT_SENSOR_FRAME
 from torch_payload.datasets import (
     N_JOINTS,
     SENSOR_COLUMNS,
@@ -84,11 +85,6 @@ PROTOCOL_LABELS: Final[dict[str, str]] = {
     ),
 }
 
-#: The measurement chain when ``base_frame`` / ``sensor_frame`` are not given: the links of
-#: the shipped URDFs (``urdf/README.md``), the defaults of ``identify``, ``live`` and
-#: :class:`~torch_payload.kinematics.SensorKinematics`.
-DEFAULT_BASE_FRAME: Final = "base"
-DEFAULT_SENSOR_FRAME: Final = "ft_frame"
 
 Split = Literal["trajectory", "shuffled_rows"]
 PredictSplit = Literal["train", "val", "test", "all"]

@@ -70,6 +70,7 @@ from torch_payload.datasets import (
     read_dataset,
     robot_hash,
 )
+from torch_payload.paths import urdf_text
 from torch_payload.rigid_body import InertialParameters
 from torch_payload.rigid_body.online import (
     DEFAULT_MEMORY_S,
@@ -428,7 +429,7 @@ def calibrate(
     )
 
     ds = _as_dataset(calibration, "calibration")
-    text = _robot_text(robot)
+    text = urdf_text(robot)
     _check_robot(ds, text, "calibration")
     ident = identify_payload(ds, robot=robot, base_frame=base_frame, sensor_frame=sensor_frame,
                              cutoff_hz=cutoff_hz)
@@ -858,7 +859,7 @@ def run_online(
     if not items:
         raise ValueError("data: expected at least one recording, got none")
     datasets = [_as_dataset(d, "data") for d in items]
-    text = _robot_text(robot)
+    text = urdf_text(robot)
     for ds in datasets:
         _check_robot(ds, text, "data")
     rates = {ds.metadata.sample_rate_hz for ds in datasets}
@@ -1128,12 +1129,6 @@ def _as_dataset(data: Dataset | str | Path, name: str) -> Dataset:
     if isinstance(data, pd.DataFrame):
         raise TypeError(f"{name}: pass a Dataset (read_dataset) or a path, not a DataFrame")
     return read_dataset(data)
-
-
-def _robot_text(robot: str | Path | None) -> str:
-    from torch_payload.sim.robot import default_urdf_path  # a path only; no MuJoCo import
-
-    return (Path(robot) if robot is not None else default_urdf_path()).read_text()
 
 
 def _check_robot(ds: Dataset, text: str, name: str) -> None:

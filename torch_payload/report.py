@@ -90,13 +90,13 @@ def write_report(
         OnlineRun,
         _as_dataset,
         _check_robot,
-        _robot_text,
         calibrate,
         run_online,
     )
+    from torch_payload.paths import urdf_text
 
     ds = _as_dataset(data, "data")
-    text = _robot_text(robot)
+    text = urdf_text(robot)
     _check_robot(ds, text, "data")
     if models is None:
         frames: dict[str, Any] = {"robot": robot, "base_frame": base_frame,

@@ -34,7 +34,7 @@ import torch
 
 from torch_payload.datasets import Q_COLUMNS, QD_COLUMNS, QDD_COLUMNS, WRENCH_COLUMNS, Dataset
 from torch_payload.identify import _sensor_kinematics
-from torch_payload.paths import default_urdf_path
+from torch_payload.paths import urdf_text
 from torch_payload.rigid_body import InertialParameters, regressor
 
 __all__ = ["REST_VELOCITY", "REST_WINDOW_S", "apply_tare", "rest_offsets", "tare_at_rest"]
@@ -82,7 +82,7 @@ def rest_offsets(
     if phi.shape != (10,):
         raise ValueError(f"phi_gripper: expected 10 inertial parameters, got shape "
                          f"{tuple(phi.shape)}")
-    text = Path(robot).read_text() if robot is not None else default_urdf_path().read_text()
+    text = urdf_text(robot)
     kin = _sensor_kinematics(text, base_frame, sensor_frame)  # cached, analytic Jdot
     out: dict[int, np.ndarray] = {}
     for tid, traj in ds.trajectories():

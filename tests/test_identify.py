@@ -173,3 +173,18 @@ def test_cli_errors_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     assert main(["identify", "--data", str(bad)]) == 2
     assert "foreign schema" in capsys.readouterr().err
 
+
+
+def test_identifiable_columns_ignore_rounding_noise_columns() -> None:
+    """A link column that is zero but for float64 rounding is not a parameter (scaled to unit
+    norm it would look independent); a small but genuine one is kept."""
+    from torch_payload.usecases.identify import _identifiable_columns
+
+    g = torch.Generator().manual_seed(3)
+    base = torch.randn(2000, 3, dtype=torch.float64, generator=g)
+    real = torch.randn(2000, 3, dtype=torch.float64, generator=g)
+    real[:, 2] *= 1e-4  # small, independent: kept
+    noise = 1e-17 * torch.randn(2000, 1, dtype=torch.float64, generator=g)
+    dependent = (base[:, :1] + real[:, :1])  # in the span: dropped
+    A = torch.cat((base, real, noise, dependent), 1)
+    assert _identifiable_columns(A, first=3) == [0, 1, 2]

@@ -26,7 +26,12 @@ import pytest
 import torch
 
 from torch_payload.constants import GRAVITY
-from torch_payload.kinematics import ChainDynamics, RobotDynamics, SensorKinematics
+from torch_payload.kinematics import (
+    ChainDynamics,
+    OnePassDynamics,
+    RobotDynamics,
+    SensorKinematics,
+)
 from torch_payload.kinematics.compiled import FastChain
 from torch_payload.rigid_body import regressor
 from torch_payload.sim.robot import default_urdf_path
@@ -52,6 +57,7 @@ class Robot:
         self.fid = self.model.getFrameId(sensor)
         self.chain = ChainDynamics(6, text, sensor_frame=sensor)
         self.dyn = RobotDynamics(text, sensor_frame=sensor)
+        self.one_pass = OnePassDynamics(text, sensor_frame=sensor)
         self.fast = FastChain(self.chain)
         self.kin = SensorKinematics(text, sensor_frame=sensor, jdot="analytic")
 
@@ -185,3 +191,34 @@ def test_payload_joint_torque_regressor(robot: Robot) -> None:
         expected = block @ placement.act(body).toDynamicParameters()
         assert np.abs(expected).max() > 0.1
         np.testing.assert_allclose(Yp_fast @ phi, expected, rtol=0, atol=ATOL)
+
+
+def test_link_regressor_is_the_joint_torque_regressor(robot: Robot) -> None:
+    """Pinocchio's ``computeJointTorqueRegressor`` (each joint's body, fixed children lumped,
+    about its joint frame) is ChainDynamics' one-pass link regressor, column for column, and
+    the link-by-link RobotDynamics' and OnePassDynamics' (the links with mass) too; the
+    batch terms OnePassDynamics takes from the chain equal Pinocchio's rnea."""
+    m, d = robot.model, robot.data
+    with_mass = [10 * link.joint + k for link in robot.dyn._links for k in range(10)]
+    pin_cols = [10 * j + c for j in range(6) for c in TO_PIN]
+    states = list(robot.states(6))
+    for q, v, a in states:
+        ref = pin.computeJointTorqueRegressor(m, d, q, v, a).copy()  # (6, 60)
+        assert np.abs(ref).max() > 1.0
+        qt, vt, at = _t(q, v, a)
+        L = robot.chain.link_regressor(qt, vt, at).numpy()
+        np.testing.assert_allclose(L[:, pin_cols], ref, rtol=0, atol=ATOL)
+        for got in (robot.dyn.link_regressor(qt, vt, at).numpy(),
+                    robot.one_pass.link_regressor(qt, vt, at).numpy()):
+            np.testing.assert_allclose(got, L[:, with_mass], rtol=0, atol=ATOL)
+    # the batch path (all states at once) of the terms the effort route reads
+    q, v, a = (np.stack(x) for x in zip(*states, strict=True))
+    qt, vt, at = _t(q, v, a)
+    m.armature[:] = robot.dyn.rotor_inertia.numpy()
+    tau = np.stack([pin.rnea(m, d, *s) + m.damping * s[1] for s in states])
+    m.armature[:] = 0.0
+    np.testing.assert_allclose(robot.one_pass.joint_torques(qt, vt, at, friction=False).numpy(),
+                               tau, rtol=0, atol=ATOL)
+    np.testing.assert_allclose(robot.one_pass.payload_regressor(qt, vt, at).numpy(),
+                               robot.dyn.payload_regressor(qt, vt, at).numpy(), rtol=0,
+                               atol=ATOL)

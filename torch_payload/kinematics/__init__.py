@@ -10,10 +10,10 @@ what a controller loop calls) or numpy batches; the torch classes stay for autog
 GPU batches.
 """
 
-from torch_payload.kinematics.chain import ChainDynamics, ChainState
+from torch_payload.kinematics.chain import ChainDynamics, ChainState, OnePassDynamics
 from torch_payload.kinematics.compiled import FastChain
 from torch_payload.kinematics.dynamics import RobotDynamics
 from torch_payload.kinematics.sensor_kinematics import SensorKinematics, SensorState
 
-__all__ = ["ChainDynamics", "ChainState", "FastChain", "RobotDynamics", "SensorKinematics",
-           "SensorState"]
+__all__ = ["ChainDynamics", "ChainState", "FastChain", "OnePassDynamics", "RobotDynamics",
+           "SensorKinematics", "SensorState"]

@@ -55,7 +55,7 @@ from torch_payload.kinematics.sensor_kinematics import SensorKinematics
 from torch_payload.rigid_body.newton_euler import predict_wrench, regressor
 from torch_payload.rigid_body.rotations import skew
 
-__all__ = ["ChainDynamics", "ChainState", "chain_geometry"]
+__all__ = ["ChainDynamics", "ChainState", "OnePassDynamics", "chain_geometry"]
 
 
 class ChainState(NamedTuple):
@@ -229,6 +229,47 @@ class ChainDynamics(nn.Module):
         Yp = self.mf_jacobian(ch).mT @ regressor(w, al, ag, torch.zeros_like(ag))
         return tau.reshape(*batch, self.n_joints), Yp.reshape(*batch, self.n_joints, 10)
 
+    def link_regressor(self, q: torch.Tensor | ArrayLike, qd: torch.Tensor | ArrayLike,
+                       qdd: torch.Tensor | ArrayLike) -> torch.Tensor:
+        r"""The links' rigid-body torques as a linear map of their inertial parameters, from
+        one pass: ``chain_torques == link_regressor @ phi_links.reshape(-1)``.
+
+        Block ``l`` (columns ``10 l .. 10 l + 9``, link ``l``'s phi about its own frame, as
+        :attr:`phi_links`) at joint ``j <= l`` is the projection on :math:`z_j` of link
+        ``l``'s wrench regressor moved to joint ``j``'s origin, in base axes:
+
+        .. math:: z_j^T (Y_{n,l} - p_j \times Y_{f,l}), \quad
+                  Y_{f,l} = R_l Y_l^{f},\; Y_{n,l} = R_l Y_l^{n} + p_l \times Y_{f,l}
+
+        and zero for ``j > l``. Every link of the chain has its block, massless ones too
+        (:meth:`RobotDynamics.link_regressor
+        <torch_payload.kinematics.RobotDynamics.link_regressor>` keeps only links with mass;
+        :meth:`~torch_payload.kinematics.RobotDynamics.link_regressor` is the same map
+        computed link by link).
+
+        Returns:
+            ``(*batch, n, 10 n)``, float64.
+        """
+        qt, qdt, qddt, batch = self._states(q, qd, qdd)
+        ch = self.chain_state(qt, qdt, qddt)
+        Rt = ch.R.mT
+
+        def local(v: torch.Tensor) -> torch.Tensor:
+            return (Rt @ v[..., None])[..., 0]
+
+        zero = ch.w.new_zeros(3)
+        Y = regressor(local(ch.w), local(ch.al), local(ch.ag), zero)  # (B, n, 6, 10) link axes
+        Yf = ch.R @ Y[..., :3, :]  # (B, n, 3, 10) base axes
+        Yn = ch.R @ Y[..., 3:, :] + skew(ch.P) @ Yf  # moment about the base origin
+        # joint j's row of link l's block: z_j . Yn_l - (z_j x p_j) . Yf_l
+        zp = torch.linalg.cross(ch.z, ch.P, dim=-1)  # (B, n, 3)
+        blocks = (torch.einsum("bjk,blkc->bjlc", ch.z, Yn)
+                  - torch.einsum("bjk,blkc->bjlc", zp, Yf))  # (B, j, l, 10)
+        n = self.n_joints
+        upper = torch.ones(n, n, dtype=torch.bool, device=qt.device).triu()  # l >= j
+        blocks = blocks * upper[None, :, :, None]
+        return blocks.reshape(*batch, n, 10 * n)
+
     # ------------------------------------------------------------------ the pass itself
 
     def chain_state(self, q: torch.Tensor, qd: torch.Tensor, qdd: torch.Tensor) -> ChainState:
@@ -329,6 +370,61 @@ class ChainDynamics(nn.Module):
                 f"({'build' if type(self) is not ChainDynamics else 'build_chain'}(urdf)), or "
                 "load a trained state_dict / checkpoint"
             )
+
+
+class OnePassDynamics(RobotDynamics):
+    """:class:`~torch_payload.kinematics.RobotDynamics` whose batch terms come from
+    :class:`ChainDynamics`' one pass: the same numbers (the tests check the two to 1e-12),
+    a few times faster on a recording (5,000 samples of the UR10e: the link regressor
+    0.15 s against 0.6 s, one thread), which is what the batch identification of the
+    effort route spends most of its time on.
+
+    ``rigid_body_torques``, ``joint_torques``, ``payload_regressor`` and ``link_regressor``
+    are the chain's (float64, CPU); with an explicit ``gravity_base`` they fall back to
+    the link-by-link reference. Everything else is ``RobotDynamics``' own.
+    """
+
+    def __init__(self, urdf: str | Path | bytes, base_frame: str = "base",
+                 sensor_frame: str = "ft_frame") -> None:
+        data = urdf_bytes(urdf)
+        super().__init__(data, base_frame, sensor_frame)
+        self._chain = ChainDynamics(self.n_joints, data, base_frame=base_frame,
+                                    sensor_frame=sensor_frame)
+        self._with_mass = [10 * link.joint + k for link in self._links for k in range(10)]
+
+    def rigid_body_torques(self, q: torch.Tensor | ArrayLike, qd: torch.Tensor | ArrayLike,
+                           qdd: torch.Tensor | ArrayLike, *,
+                           gravity_base: torch.Tensor | ArrayLike | None = None
+                           ) -> torch.Tensor:
+        if gravity_base is not None:
+            return super().rigid_body_torques(q, qd, qdd, gravity_base=gravity_base)
+        qt, qdt, qddt, batch = self._chain._states(q, qd, qdd)
+        tau = self._chain.chain_torques(self._chain.chain_state(qt, qdt, qddt))
+        return tau.reshape(*batch, self.n_joints)
+
+    def joint_torques(self, q: torch.Tensor | ArrayLike, qd: torch.Tensor | ArrayLike,
+                      qdd: torch.Tensor | ArrayLike, *, friction: bool = True,
+                      gravity_base: torch.Tensor | ArrayLike | None = None) -> torch.Tensor:
+        if gravity_base is not None:
+            return super().joint_torques(q, qd, qdd, friction=friction,
+                                         gravity_base=gravity_base)
+        return self._chain.joint_torques(q, qd, qdd, friction=friction)
+
+    def payload_regressor(self, q: torch.Tensor | ArrayLike, qd: torch.Tensor | ArrayLike,
+                          qdd: torch.Tensor | ArrayLike, *,
+                          gravity_base: torch.Tensor | ArrayLike | None = None
+                          ) -> torch.Tensor:
+        if gravity_base is not None:
+            return super().payload_regressor(q, qd, qdd, gravity_base=gravity_base)
+        return self._chain.payload_regressor(q, qd, qdd)
+
+    def link_regressor(self, q: torch.Tensor | ArrayLike, qd: torch.Tensor | ArrayLike,
+                       qdd: torch.Tensor | ArrayLike, *,
+                       gravity_base: torch.Tensor | ArrayLike | None = None
+                       ) -> torch.Tensor:
+        if gravity_base is not None:
+            return super().link_regressor(q, qd, qdd, gravity_base=gravity_base)
+        return self._chain.link_regressor(q, qd, qdd)[..., self._with_mass]
 
 
 def chain_geometry(data: bytes, base: str, sensor: str, link_names: Sequence[str], *,

@@ -18,6 +18,7 @@ is done in numpy on the CPU; these are offline preprocessing steps, not in a gra
 
 from __future__ import annotations
 
+import functools
 from typing import Any, Literal, overload
 
 import numpy as np
@@ -121,7 +122,14 @@ def butter_sos(rate_hz: float, cutoff_hz: float, order: int) -> _Array:
         )
     if int(order) != order or order < 1:
         raise ValueError(f"order: expected a positive integer, got {order}")
-    sos: _Array = _sps.butter(int(order), cutoff_hz, btype="low", fs=rate_hz, output="sos")
+    return _butter_sos(float(rate_hz), float(cutoff_hz), int(order)).copy()
+
+
+@functools.lru_cache(maxsize=64)
+def _butter_sos(rate_hz: float, cutoff_hz: float, order: int) -> _Array:
+    # designed once per (rate, cut-off, order): a recording's rows are filtered column by
+    # column with the same filter, and the design costs about 1 ms
+    sos: _Array = _sps.butter(order, cutoff_hz, btype="low", fs=rate_hz, output="sos")
     return sos
 
 

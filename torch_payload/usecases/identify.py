@@ -77,7 +77,7 @@ from torch_payload.datasets import (
     Dataset,
 )
 from torch_payload.description.paths import default_urdf_path
-from torch_payload.kinematics import RobotDynamics, SensorKinematics
+from torch_payload.kinematics import OnePassDynamics, RobotDynamics, SensorKinematics
 from torch_payload.rigid_body import PHI_NAMES, InertialParameters, regressor
 from torch_payload.rigid_body.identification import (
     OFFSET_NAMES,
@@ -506,7 +506,9 @@ def _sensor_kinematics(text: str, base: str, sensor: str) -> SensorKinematics:
 
 @lru_cache(maxsize=4)
 def _robot_dynamics(text: str, base: str, sensor: str) -> RobotDynamics:
-    return RobotDynamics(text, base, sensor)
+    # the chain's one pass for the recording-long terms (equal to the link-by-link
+    # reference to ~1e-13, tests/kinematics/test_chain.py; several times faster)
+    return OnePassDynamics(text, base, sensor)
 
 
 def _wrench_regressor(kin: SensorKinematics, sig: Signals) -> torch.Tensor:
@@ -1013,10 +1015,18 @@ def _plain_fit(Y: torch.Tensor, y: torch.Tensor, names: list[str], sig: Signals
     than rows: :func:`torch_payload.signal.filter_variance_inflation`)."""
     from torch_payload.signal import filter_variance_inflation
 
+    # The weights are per joint, so each joint's rows are compressed once to their
+    # triangular factor (Y_j = Q_j R_j, c_j = Q_j^T y_j): the weighted problem of every pass
+    # is then the small stack of w_j [R_j | c_j], with the same solution and residual sum
+    # of squares as the full one (orthogonal transforms), at a fraction of the cost.
+    p = Y.shape[-1]
+    R = torch.linalg.qr(torch.cat((Y, y[..., None]), -1).transpose(0, 1), mode="r").R
+    R = R[:, : p + 1]  # (6, p + 1, p + 1): [R_j c_j; 0 rho_j], rho_j^2 what R_j leaves
+    n_rows = Y.shape[0]
     w = torch.ones(6, dtype=Y.dtype)
     for _ in range(2):
-        A = (Y * w[None, :, None]).reshape(-1, Y.shape[-1])
-        b = (y * w).reshape(-1)
+        Rw = (R * w[:, None, None]).reshape(-1, p + 1)
+        A, b = Rw[:, :p], Rw[:, p]
         # columns scaled to unit norm and an SVD solve with a relative cut-off: the link
         # columns are near-dependent, and an unscaled rank-revealing QR decides their rank
         # differently from run to run (the rounding of the BLAS), which flipped the choice
@@ -1024,18 +1034,22 @@ def _plain_fit(Y: torch.Tensor, y: torch.Tensor, names: list[str], sig: Signals
         scale = A.norm(dim=0).clamp_min(1e-300)
         x = torch.linalg.lstsq(A / scale, b[:, None], rcond=1e-10,
                                driver="gelsd").solution[:, 0] / scale
-        r = y - Y @ x
-        sd = r.square().mean(0).sqrt().clamp_min(1e-12)
+        # each joint's residual sum of squares from its factor: ||[R_j c_j] [-x; 1]||^2
+        xe = torch.cat((-x, x.new_ones(1)))
+        rss = (R @ xe).square().sum(-1)
+        sd = (rss / n_rows).sqrt().clamp_min(1e-12)
         w = 1.0 / sd
-    A = (Y * w[None, :, None]).reshape(-1, Y.shape[-1])
-    dof = max(A.shape[0] - A.shape[1], 1)
-    s2 = float(((y - Y @ x) * w).square().sum()) / dof
+    A = (R[..., :p] * w[:, None, None]).reshape(-1, p)
+    dof = max(n_rows * 6 - p, 1)
+    xe = torch.cat((-x, x.new_ones(1)))
+    rss = (R @ xe).square().sum(-1)
+    s2 = float((rss * w.square()).sum()) / dof
     infl = filter_variance_inflation(sig.rate_hz, sig.pending_cutoff_hz, zero_phase=True)
     scale = A.norm(dim=0).clamp_min(1e-300)
     An = A / scale
     cov = torch.linalg.pinv(An.T @ An, rtol=1e-10, hermitian=True) / torch.outer(scale, scale)
     cov = cov * s2 * infl
-    return _PlainFit(x, tuple(names), cov.diagonal().sqrt(), r.square().mean(0).sqrt())
+    return _PlainFit(x, tuple(names), cov.diagonal().sqrt(), (rss / n_rows).sqrt())
 
 
 def _gain_std_default(ds: Dataset) -> float:
@@ -1203,20 +1217,31 @@ def _effort_solve(dyn: RobotDynamics, recordings: list[_EffortRecording], method
 #: excites too weakly to be worth an unknown).
 BASE_PARAMETER_TOL = 1e-7
 
+#: A link column whose norm is below this fraction of the largest link column's is taken as
+#: zero (float64 rounding of the regressor is ~1e-15 relative; genuine columns of the shipped
+#: robots on excitation motions are within 1e-4 of each other).
+ZERO_COLUMN_RTOL = 1e-10
+
 
 def _identifiable_columns(A: torch.Tensor, *, first: int) -> list[int]:
     """Indices (relative to ``first``) of columns of ``A[:, first:]`` that are independent
     of ``A[:, :first]`` and of each other, by pivoted QR of the projected columns."""
     import scipy.linalg
 
-    A = A / A.norm(dim=0).clamp_min(1e-300)
+    norms = A.norm(dim=0)
+    # a column that is zero but for rounding (a link's mass whose frame sits on the axes
+    # before it: 1e-15 of the others) is no parameter; scaled to unit norm it would look
+    # like one, and whether it did would depend on how the regressor was computed
+    alive = torch.nonzero(norms[first:] > ZERO_COLUMN_RTOL * float(norms[first:].max())
+                          )[:, 0] if norms.numel() > first else torch.zeros(0, dtype=torch.long)
+    A = A / norms.clamp_min(1e-300)
     Q, _ = torch.linalg.qr(A[:, :first])
-    rest = A[:, first:]
+    rest = A[:, first:][:, alive]
     rest = rest - Q @ (Q.T @ rest)
     _, R, piv = scipy.linalg.qr(rest.numpy(), mode="economic", pivoting=True)
     d = np.abs(np.diag(R))
     rank = int((d > BASE_PARAMETER_TOL * max(d[0], 1e-300)).sum()) if d.size else 0
-    return sorted(int(i) for i in piv[:rank])
+    return sorted(int(alive[i]) for i in piv[:rank])
 
 
 def format_table(ident: Identified) -> str:

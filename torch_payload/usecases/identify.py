@@ -60,6 +60,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -468,6 +469,7 @@ def identify_payload(
         recs = [_EffortRecording(sig_cal, None, 0), _EffortRecording(sig, "target", 0)]
         solved = _effort_solve(dyn, recs, method, calibrate_links, lags, gain_std=gstd)
         res, vc = solved.result, solved.coulomb_velocity
+        fit_quality = _effort_fit_quality(ds, dyn, [sig_cal, sig], res, vc, cutoff_hz)
         calibrated = {**calibrated, **{k: v for k, v in solved.gains.items()
                                        if k != "calibrated_joints"}}
         coulomb = "sign(qd)" if vc == 0 else f"tanh(qd / {vc:g} rad/s)"
@@ -645,14 +647,29 @@ class FitQuality:
     chi2_reduced: float
     fired: bool
     scale: float
+    #: the route: "wrench" (axes fx..tz) or "effort" (joints J1..J6)
+    route: str = "wrench"
+
+    @property
+    def axes(self) -> tuple[str, ...]:
+        return WRENCH_AXES if self.route == "wrench" else EFFORT_AXES
 
     @property
     def ratio(self) -> tuple[float, ...]:
         return tuple(r / e for r, e in zip(self.residual_rms, self.expected, strict=True))
 
     def verdict(self) -> str:
-        axes = ", ".join(f"{a} {r:.1f}x" for a, r in zip(WRENCH_AXES, self.ratio, strict=True)
+        axes = ", ".join(f"{a} {r:.1f}x" for a, r in zip(self.axes, self.ratio, strict=True)
                          if r > MISFIT_RATIO)
+        if self.fired and self.route == "effort":
+            return (f"verdict: the robot model (the URDF's rigid bodies, friction, the "
+                    f"calibrated corrections) does not explain these efforts: the residual is "
+                    f"{axes} the noise expected ({self.noise_source}); something the model "
+                    "lacks moves the joints (friction it does not know, drive gains, a current "
+                    "lag, a wrong URDF). The std is that of the residuals themselves "
+                    "(Newey–West), so it already grows with them; a bias the model error "
+                    "leaves is not in it: check the estimate against a reference of known "
+                    "mass (--reference)")
         if self.fired:
             return (f"verdict: rigid-body physics does not explain this recording: the residual "
                     f"is {axes} the noise expected ({self.noise_source}); something the model "
@@ -660,11 +677,13 @@ class FitQuality:
                     f"wrong URDF), so the std is scaled by {self.scale:.3g} (sqrt of the "
                     "reduced chi-square against that noise)")
         worst = max(self.ratio)
-        return (f"verdict: rigid-body physics explains this recording (residual at most "
+        what = "rigid-body physics" if self.route == "wrench" else "the robot model"
+        return (f"verdict: {what} explains this recording (residual at most "
                 f"{worst:.2g}x the noise expected, {self.noise_source})")
 
     def to_dict(self) -> dict[str, Any]:
-        return {"axes": list(WRENCH_AXES), "residual_rms": list(self.residual_rms),
+        return {"route": self.route, "axes": list(self.axes),
+                "residual_rms": list(self.residual_rms),
                 "expected_noise": list(self.expected), "sensor_noise_std": list(self.sensor_std),
                 "expected_noise_source": self.noise_source, "ratio": list(self.ratio),
                 "threshold": MISFIT_RATIO, "chi2_reduced": self.chi2_reduced,
@@ -673,6 +692,7 @@ class FitQuality:
 
 
 WRENCH_AXES: tuple[str, ...] = ("fx", "fy", "fz", "tx", "ty", "tz")
+EFFORT_AXES: tuple[str, ...] = ("J1", "J2", "J3", "J4", "J5", "J6")
 
 
 def _noise_model(ds: Dataset) -> tuple[torch.Tensor, float, float, str]:
@@ -744,6 +764,100 @@ def _fit_quality(ds: Dataset, kin: SensorKinematics, sig: Signals, phi_seen: tor
     return FitQuality(residual_rms=tuple(residual_rms.tolist()), expected=tuple(expected.tolist()),
                       sensor_std=tuple(std.tolist()), noise_source=src, chi2_reduced=chi2,
                       fired=fired, scale=scale)
+
+
+#: The coefficients of the fourth difference: it removes a polynomial of degree 3, so a
+#: smooth motion's efforts leave (2 pi f / rate)^4 of themselves (1e-3 at 2 Hz, 100 Hz),
+#: while white noise of std s leaves std s sqrt(70).
+_FOURTH_DIFFERENCE = (1.0, -4.0, 6.0, -4.0, 1.0)
+
+
+def effort_noise_from_data(effort: torch.Tensor, lengths: Sequence[int]) -> torch.Tensor:
+    """Each joint's white noise std ``(6,)`` of a signal (efforts, or velocities) estimated
+    from the recording itself: the
+    robust spread (1.4826 MAD) of the fourth difference within each trajectory, over
+    sqrt(70). Quantisation counts as noise; a signal smooth over five samples does not."""
+    k = torch.tensor(_FOURTH_DIFFERENCE, dtype=torch.float64)
+    parts = [part for part in torch.split(effort, list(lengths)) if len(part) > len(k)]
+    if not parts:
+        return torch.zeros(effort.shape[-1], dtype=torch.float64)
+    d = torch.cat([sum(c * part[i:len(part) - len(k) + 1 + i] for i, c in enumerate(k))
+                   for part in parts])
+    med = d.median(0).values
+    mad = (d - med).abs().median(0).values
+    return 1.4826 * mad / math.sqrt(float((k**2).sum()))
+
+
+def _effort_fit_quality(ds: Dataset, dyn: RobotDynamics, sigs: Sequence[Signals],
+                        res: IdentificationResult, coulomb_velocity: float,
+                        cutoff_hz: float | None) -> FitQuality:
+    """The effort route's :class:`FitQuality`: the residual per joint (both recordings)
+    beside what the effort noise leaves through the low-pass, plus the joint signals' noise
+    (encoder steps, velocity noise and its differentiation) through the robot's dynamics
+    and the fitted friction (a noisy velocity near a reversal flips the Coulomb term).
+
+    The effort noise is the recording's noise model where it has one; for an imported
+    recording (no model) it is estimated from the efforts themselves
+    (:func:`effort_noise_from_data`); a noise-free simulation gets the ``realistic`` model's
+    as a floor. The std is not rescaled: the effort route's covariance comes from its own
+    residuals already."""
+    from torch_payload.sim.noise import NoiseModel
+
+    default = NoiseModel.from_name("realistic")
+    md = ds.metadata.extra.get("noise")
+    md = md if isinstance(md, dict) else {}
+    given = md.get("effort_std")
+    vstd, step = (float(md.get(k) or getattr(default, k))
+                  for k in ("velocity_std", "encoder_step"))
+    if isinstance(given, list) and len(given) == 6 and max(given) > 0:
+        std = torch.tensor(given, dtype=torch.float64)
+        src = f"the recording's noise model {md.get('name', '')!r}".replace(" ''", "")
+    elif md:
+        std = torch.tensor(default.effort_std, dtype=torch.float64)
+        src = (f"the recording is noise-free ({md.get('name', 'none')!r}): the realistic "
+               "model's effort noise as a floor")
+    else:
+        est = [effort_noise_from_data(sg.effort, sg.lengths) for sg in sigs]
+        std = torch.stack(est).amax(0)
+        vstd = float(torch.stack([effort_noise_from_data(sg.qd, sg.lengths)
+                                  for sg in sigs]).amax())
+        step = 0.0  # in the velocity noise estimate already, where it matters
+        src = ("estimated from the recording itself (robust spread of the fourth difference "
+               "of its efforts and velocities: white noise and quantisation)")
+    # the fitted viscous / Coulomb coefficients (the calibration's friction group) in the
+    # friction regressor's column order
+    names = list(res.extra_names)
+    extra = res.extra if res.extra is not None else torch.zeros(len(names), dtype=torch.float64)
+    friction = torch.tensor(
+        [float(extra[names.index(n)]) if n in names else 0.0
+         for j in range(6) for n in (f"viscous_{j + 1}", f"coulomb_{j + 1}")],
+        dtype=torch.float64)
+    residual_rms = res.residual_rms
+    gen = torch.Generator().manual_seed(_NOISE_SEED)
+    sq = torch.zeros(6, dtype=torch.float64)
+    n_all = 0
+    for sg in sigs:
+        n = sg.q.shape[0]
+        white = torch.randn(n, 6, generator=gen, dtype=torch.float64) * std
+        vn = torch.randn(n, 6, generator=gen, dtype=torch.float64) * vstd
+        an = torch.cat([torch.from_numpy(np.gradient(part.numpy(), 1.0 / sg.rate_hz, axis=0))
+                        if len(part) > 1 else torch.zeros_like(part)
+                        for part in torch.split(vn, list(sg.lengths))])
+        qn = (torch.rand(n, 6, generator=gen, dtype=torch.float64) - 0.5) * step
+        dtau = (dyn.joint_torques(sg.q + qn, sg.qd + vn, sg.qdd + an, friction=False)
+                - dyn.joint_torques(sg.q, sg.qd, sg.qdd, friction=False))
+        dtau = dtau + (dyn.friction_regressor(sg.qd + vn, coulomb_velocity=coulomb_velocity)
+                       - dyn.friction_regressor(sg.qd, coulomb_velocity=coulomb_velocity)
+                       ) @ friction
+        sq = sq + _lowpass_parts(white + dtau, sg, cutoff_hz).square().sum(0)
+        n_all += n
+    expected = (sq / max(n_all, 1)).sqrt().clamp_min(1e-12)
+    ratio = residual_rms / expected
+    chi2 = float(ratio.square().mean())
+    fired = bool((ratio > MISFIT_RATIO).any())
+    return FitQuality(residual_rms=tuple(residual_rms.tolist()), expected=tuple(expected.tolist()),
+                      sensor_std=tuple(std.tolist()), noise_source=src, chi2_reduced=chi2,
+                      fired=fired, scale=1.0, route="effort")
 
 
 def _scaled(res: IdentificationResult, scale: float) -> IdentificationResult:
@@ -1294,7 +1408,7 @@ def format_table(ident: Identified) -> str:
     lines.extend(ident.notes)
     if ident.fit_quality is not None:
         fq = ident.fit_quality
-        lines.append(f"{'':>8} " + " ".join(f"{a:>9}" for a in WRENCH_AXES))
+        lines.append(f"{'':>8} " + " ".join(f"{a:>9}" for a in fq.axes))
         lines.append(f"{'residual':>8} " + " ".join(f"{v:9.3g}" for v in fq.residual_rms))
         lines.append(f"{'expected':>8} " + " ".join(f"{v:9.3g}" for v in fq.expected))
         lines.append(f"{'ratio':>8} " + " ".join(f"{v:9.2f}" for v in fq.ratio))

@@ -161,8 +161,10 @@ def test_a_static_recording_is_named_and_reduced(recordings: dict[str, Dataset])
     text = format_table(ident)
     assert "static recording" in text and "across gravity" in text
     assert "offsets not estimated" in text
-    d = json.loads(json.dumps(ident.to_dict()))
+    # strict JSON: the std of what is not identified is null, not NaN
+    d = json.loads(json.dumps(ident.to_dict(), allow_nan=False))
     assert d["static"] is True and d["identified"]["not_identified"]
+    assert d["std"][4:10] == [None] * 6 and d["std"][0] > 0
 
 
 def test_a_static_recording_without_calibration_asks_for_one(recordings: dict[str, Dataset]

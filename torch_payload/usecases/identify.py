@@ -88,7 +88,7 @@ from torch_payload.rigid_body.identification import (
     solve_joint,
 )
 from torch_payload.signal import DEFAULT_CUTOFF_HZ, differentiate, lowpass, lowpass_padlen
-from torch_payload.usecases._inputs import as_dataset, check_robot, lacks_signal
+from torch_payload.usecases._inputs import as_dataset, check_robot, json_safe, lacks_signal
 
 __all__ = ["Identified", "correlation_lags", "identify_payload", "parameter_errors",
            "preprocess"]
@@ -216,7 +216,9 @@ class Identified:
         return None if self.truth is None else parameter_errors(self.parameters, self.truth)
 
     def to_dict(self) -> dict[str, Any]:
-        """The ``identify --json`` object (DESIGN.md phi order, MF frame)."""
+        """The ``identify --json`` object (DESIGN.md phi order, MF frame). Strict JSON: a
+        number that is not finite (the std of what a static recording does not identify)
+        is ``null``."""
         p = self.parameters
         n = min(10, len(self.result.std))
         out: dict[str, Any] = {
@@ -250,7 +252,8 @@ class Identified:
         if (err := self.errors()) is not None:
             out["ground_truth_phi"] = self.truth.phi.tolist() if self.truth else None
             out["errors"] = err
-        return out
+        safe: dict[str, Any] = json_safe(out)
+        return safe
 
     def static_summary(self) -> dict[str, Any]:
         """What a static recording identifies: the mass and the centre of mass across

@@ -16,8 +16,10 @@ the signals first.
 
 Cost per update: the median wall time of ``RecursiveEstimator.update`` on one thread
 (numpy/BLAS/torch limited to one thread before they are imported), over precomputed rows,
-with and without the per-sample numpy regressor (``wrench_rows``), and for comparison one
-per-sample call of the torch kinematics that produces the motion signals.
+with and without the per-sample numpy regressor (``wrench_rows``); one per-sample call of
+the compiled physics the driver's per-sample path uses (``kinematics.FastChain``), and for
+comparison of the torch kinematics; and the driver's whole step, ``run_online(per_sample=
+True)``, median and p99.
 
 Swap detection: two recordings with the same seed and motion, spliced at ``--swap-at``
 seconds (``online.swap_payload``): grasp (none -> 1 kg), swap (1 -> 2 kg) and release
@@ -265,6 +267,28 @@ def _cost(cal: Calibration, data: Path, repeats: int) -> dict[str, Any]:
             times.append(time.perf_counter_ns() - t0)
         out[key] = float(np.median(times)) * 1e-3
     out["driver_loop_update_us_median"] = run.update_us_median
+    # what the driver runs per sample since issue 20: the compiled FastChain physics (one
+    # sample, Python floats) and the whole online step (physics, rows, row filter, update,
+    # change detection) timed by run_online(per_sample=True), median and p99
+    from torch_payload.kinematics import FastChain
+
+    fast = FastChain(chain)
+    q1, qd1, qdd1 = (v[0].tolist() for v in (sig.q, sig.qd, sig.qdd))
+    for key, fn in (("fastchain_wrench_one_sample_us",
+                     lambda: fast.wrench_regressor(q1, qd1, qdd1)),
+                    ("fastchain_effort_one_sample_us",
+                     lambda: fast.effort_terms(q1, qd1, qdd1))):
+        fn()
+        times = []
+        for _ in range(2000):
+            t0 = time.perf_counter_ns()
+            fn()
+            times.append(time.perf_counter_ns() - t0)
+        out[key] = float(np.median(times)) * 1e-3
+        out[key.replace("_us", "_p99_us")] = float(np.percentile(times, 99)) * 1e-3
+    step = run_online(data, calibration=cal, detect=True, per_sample=True)
+    out["driver_step_us_median"] = step.update_us_median
+    out["driver_step_us_p99"] = float(np.percentile(step.update_us, 99))
     return out
 
 
@@ -645,7 +669,18 @@ def _table(r: dict[str, Any]) -> str:
               f" {c.get('effort_physics_link_by_link_one_sample_us', float('nan')) / 1e3:.1f}"
               " ms for the link-by-link reference (`RobotDynamics`, one kinematics per link;"
               f" tested equal to 1e-10): {_cycles(c)}. The driver runs them vectorised over the"
-              " recording (causal per sample, so the numbers are what a loop would give).", "",
+              " recording (causal per sample, so the numbers are what a loop would give)."
+              " The compiled path a controller loop calls (`kinematics.FastChain`, the same"
+              " recursions as straight-line Python, tested equal to Pinocchio to 1e-10):"
+              f" {c.get('fastchain_wrench_one_sample_us', float('nan')):.1f} us (F/T route's"
+              " motion and regressor),"
+              f" {c.get('fastchain_effort_one_sample_us', float('nan')):.1f} us (effort route's"
+              " torques and payload rows) a sample, median; the whole online step of the F/T"
+              " route (physics, rows, row filter, update, change detection;"
+              " `run_online(per_sample=True)`, `identify-online --per-sample`)"
+              f" {c.get('driver_step_us_median', float('nan')):.1f} us median,"
+              f" {c.get('driver_step_us_p99', float('nan')):.1f} us p99"
+              " (`physics_speed.py` has both routes beside Pinocchio).", "",
               "Payload change, spliced at 10 s into one motion (two recordings with the same"
               " seed and motion, `online.swap_payload`): delay from the change to the alarm,"
               " then seconds after the change until the estimate stayed within the tolerance"

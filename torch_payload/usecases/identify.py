@@ -60,7 +60,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -78,7 +78,13 @@ from torch_payload.datasets import (
     Dataset,
 )
 from torch_payload.description.paths import default_urdf_path
-from torch_payload.kinematics import OnePassDynamics, RobotDynamics, SensorKinematics
+from torch_payload.kinematics import (
+    FastChain,
+    OnePassDynamics,
+    RobotDynamics,
+    SensorKinematics,
+    SensorState,
+)
 from torch_payload.rigid_body import PHI_NAMES, InertialParameters, regressor
 from torch_payload.rigid_body.identification import (
     OFFSET_NAMES,
@@ -89,6 +95,9 @@ from torch_payload.rigid_body.identification import (
 )
 from torch_payload.signal import DEFAULT_CUTOFF_HZ, differentiate, lowpass, lowpass_padlen
 from torch_payload.usecases._inputs import as_dataset, check_robot, json_safe, lacks_signal
+
+#: what the F/T route calls for the sensor frame's motion of a recording
+_Kinematics = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], SensorState]
 
 __all__ = ["Identified", "correlation_lags", "identify_payload", "parameter_errors",
            "preprocess"]
@@ -399,7 +408,7 @@ def identify_payload(
     notes: list[str] = []
     gripper = None
     if source == "wrench":
-        kin = _sensor_kinematics(text, base_frame, sensor_frame)
+        kin = _batch_kinematics(text, base_frame, sensor_frame)
         Y = _wrench_regressor(kin, sig)
         w = sig.filter_rows(sig.wrench)
         motion = _motion(kin, sig, cutoff_hz, Y)
@@ -509,6 +518,27 @@ def _sensor_kinematics(text: str, base: str, sensor: str) -> SensorKinematics:
     return SensorKinematics(text, base, sensor, jdot="analytic")
 
 
+class _BatchKinematics:
+    """The sensor frame's motion of a whole recording from the compiled chain
+    (:class:`~torch_payload.kinematics.FastChain`'s numpy batch code: the same numbers as
+    :class:`~torch_payload.kinematics.SensorKinematics`, checked against Pinocchio to 1e-10
+    in tests/kinematics/test_pinocchio.py, ~20x faster on a recording), called like it."""
+
+    def __init__(self, text: str, base: str, sensor: str) -> None:
+        self._fast = FastChain.kinematics_only(text, base, sensor)
+
+    def __call__(self, q: torch.Tensor, qd: torch.Tensor, qdd: torch.Tensor) -> SensorState:
+        st = self._fast.sensor_state(*(np.ascontiguousarray(x.detach().numpy(),
+                                                            dtype=np.float64)
+                                       for x in (q, qd, qdd)))
+        return SensorState(*(torch.from_numpy(np.ascontiguousarray(x)) for x in st))
+
+
+@lru_cache(maxsize=4)
+def _batch_kinematics(text: str, base: str, sensor: str) -> _BatchKinematics:
+    return _BatchKinematics(text, base, sensor)
+
+
 @lru_cache(maxsize=4)
 def _robot_dynamics(text: str, base: str, sensor: str) -> RobotDynamics:
     # the chain's one pass for the recording-long terms (equal to the link-by-link
@@ -516,7 +546,7 @@ def _robot_dynamics(text: str, base: str, sensor: str) -> RobotDynamics:
     return OnePassDynamics(text, base, sensor)
 
 
-def _wrench_regressor(kin: SensorKinematics, sig: Signals) -> torch.Tensor:
+def _wrench_regressor(kin: _Kinematics, sig: Signals) -> torch.Tensor:
     s = kin(sig.q, sig.qd, sig.qdd)
     return sig.filter_rows(regressor(s.w, s.al, s.a, s.g))
 
@@ -598,7 +628,7 @@ def _offset_inflation(Y: torch.Tensor) -> float:
     return float((diag(A) / diag(Y.reshape(-1, 10)).clamp_min(1e-300)).sqrt().max())
 
 
-def _motion(kin: SensorKinematics, sig: Signals, cutoff_hz: float | None,
+def _motion(kin: _Kinematics, sig: Signals, cutoff_hz: float | None,
             Y: torch.Tensor) -> Motion:
     """The motion's summary from q, qd low-passed at ``cutoff_hz`` (the default cut-off
     where the fit is unfiltered: the recorded qdd's noise would read as motion) and qdd
@@ -737,7 +767,7 @@ def _lowpass_parts(x: torch.Tensor, sig: Signals, cutoff_hz: float | None) -> to
     return torch.cat([lowpass(part, sig.rate_hz, cutoff_hz) for part in parts])
 
 
-def _expected_residual(ds: Dataset, kin: SensorKinematics, sig: Signals, phi: torch.Tensor,
+def _expected_residual(ds: Dataset, kin: _Kinematics, sig: Signals, phi: torch.Tensor,
                        cutoff_hz: float | None) -> tuple[torch.Tensor, torch.Tensor, str]:
     """(expected rms (6,), sensor std (6,), source): see :class:`FitQuality`."""
     std, vstd, step, src = _noise_model(ds)
@@ -757,7 +787,7 @@ def _expected_residual(ds: Dataset, kin: SensorKinematics, sig: Signals, phi: to
     return (sensor.square() + motion.square()).sqrt(), std, src
 
 
-def _fit_quality(ds: Dataset, kin: SensorKinematics, sig: Signals, phi_seen: torch.Tensor,
+def _fit_quality(ds: Dataset, kin: _Kinematics, sig: Signals, phi_seen: torch.Tensor,
                  residual_rms: torch.Tensor, cutoff_hz: float | None) -> FitQuality:
     expected, std, src = _expected_residual(ds, kin, sig, phi_seen, cutoff_hz)
     ratio = residual_rms / expected

@@ -574,3 +574,41 @@ def test_result_serialises_to_json() -> None:
     j = solve_joint(Y, y, Y, y, offsets=True)
     assert json.loads(json.dumps(j.to_dict()))["names"][0] == "gripper.m"
     assert "payload" in j.summary()
+
+
+def test_grouped_passes_equal_the_plain_ones(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Many rows of few row types: the weighted passes run on each type's compressed rows
+    (_GroupedRows). Same estimate, std, noise and condition number as the passes over all
+    rows, to rounding; and the factor's group sums of the hat matrix are the full one's."""
+    import torch_payload.rigid_body.identification.ols as ols
+    from torch_payload.rigid_body.identification._linalg import _factor, _GroupedRows
+
+    g = torch.Generator().manual_seed(5)
+    N, p = 3000, 24
+    Y = torch.randn(N, 6, p, dtype=torch.float64, generator=g)
+    Y[..., 3] *= 1e-3  # badly scaled columns, as kg m^2 beside kg
+    y = Y[..., :10] @ torch.linspace(1.0, 2.0, 10, dtype=torch.float64) + torch.randn(
+        N, 6, dtype=torch.float64, generator=g) * torch.arange(1, 7, dtype=torch.float64)
+    names = [f"x{i}" for i in range(p - 10)]
+    got = {}
+    for mode, ratio in (("grouped", 1), ("plain", 10**9)):
+        monkeypatch.setattr(ols, "GROUPED_MIN_RATIO", ratio)
+        got[mode] = identify(Y, y, method="ols", extra_names=names, correlation_lags=4)
+    a, b = got["grouped"], got["plain"]
+    torch.testing.assert_close(a.parameters.phi, b.parameters.phi, rtol=1e-10, atol=1e-12)
+    torch.testing.assert_close(a.std, b.std, rtol=1e-9, atol=0)
+    torch.testing.assert_close(a.noise_std, b.noise_std, rtol=1e-9, atol=0)
+    assert a.condition_number == pytest.approx(b.condition_number, rel=1e-9)
+    # the noise estimate differs per row type (1..6): weights really were re-estimated
+    assert float(a.noise_std[5] / a.noise_std[0]) > 4.0
+    A, rhs = Y.reshape(-1, p), y.reshape(-1)
+    group = torch.arange(6).repeat(N)
+    w = torch.linspace(0.5, 2.0, 6, dtype=torch.float64)
+    fg = _GroupedRows.of(A, rhs, group, 6).factor(w)
+    ff = _factor(A * w[group][:, None])
+    sums = [torch.zeros(6, dtype=torch.float64).index_add_(0, group, f.leverage()) for f in
+            (fg, ff)]
+    torch.testing.assert_close(sums[0], sums[1], rtol=1e-10, atol=1e-12)
+    torch.testing.assert_close(fg.S, ff.S, rtol=1e-10, atol=1e-12)
+    torch.testing.assert_close(fg.solve_own(), ff.solve(rhs * w[group]), rtol=1e-9,
+                               atol=1e-12)

@@ -24,6 +24,7 @@ from torch_payload.rigid_body.identification._knobs import RANK_RTOL
 
 __all__ = [
     "_Factor",
+    "_GroupedRows",
     "_factor",
     "_factor_cond_raw",
     "_group_sum",
@@ -70,6 +71,62 @@ def _factor(Aw: torch.Tensor) -> _Factor:
     Q, R = torch.linalg.qr(Aw / d)
     U, S, Vh = torch.linalg.svd(R)
     return _Factor(d=d, Q=Q, U=U, S=S, Vh=Vh)
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class _GroupedFactor(_Factor):
+    """:class:`_Factor` of a regressor whose weights are one per row group, built from the
+    groups' compressed rows (:class:`_GroupedRows`): ``Q`` is the small stack's, so
+    :meth:`solve_own` (the weighted right-hand side the rows were compressed with) replaces
+    :meth:`solve`, and :meth:`leverage` gives each row its group's mean hat-matrix diagonal:
+    the group sums (all that the noise estimate reads, :func:`~torch_payload.rigid_body.
+    identification._solution._noise_var`) are exact."""
+
+    c: torch.Tensor  # (K,) the compressed, weighted right-hand side
+    group: torch.Tensor  # (M,) row -> group
+    blocks: tuple[int, ...]  # rows of the stack per group
+
+    def solve(self, bw: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError("a grouped factor solves its own right-hand side: solve_own()")
+
+    def solve_own(self) -> torch.Tensor:
+        return super().solve(self.c)
+
+    def leverage(self) -> torch.Tensor:
+        per_block = torch.stack([(q * q).sum() for q in torch.split(self.Q, list(self.blocks))])
+        counts = torch.bincount(self.group, minlength=len(self.blocks)).to(self.Q.dtype)
+        return (per_block / counts.clamp_min(1.0))[self.group]
+
+
+@dataclass(frozen=True, eq=False)
+class _GroupedRows:
+    """Each row group's ``[A_g | b_g]`` compressed once to its triangular factor
+    (``[A_g | b_g] = Q_g R_g``): a weighted least-squares pass with one weight per group is
+    then the QR of the small stack ``[w_g R_g]`` (at most ``G (p + 1)`` rows) instead of
+    the ``M`` rows, with the same solution, singular values, covariance and group sums of
+    the hat matrix (``blockdiag(Q_g)`` has orthonormal columns). Cost: one ``O(M p^2)``
+    compression, then ``O(G p^3)`` a pass."""
+
+    R: tuple[torch.Tensor, ...]  # per group (k_g, p + 1)
+    group: torch.Tensor
+
+    @classmethod
+    def of(cls, A: torch.Tensor, b: torch.Tensor, group: torch.Tensor, n_groups: int
+           ) -> _GroupedRows:
+        Ab = torch.cat((A, b[:, None]), 1)
+        Rs = tuple(torch.linalg.qr(Ab[group == g], mode="r").R for g in range(n_groups))
+        return cls(R=Rs, group=group)
+
+    def factor(self, w: torch.Tensor) -> _GroupedFactor:
+        """The factor of the rows weighted by ``w`` (n_groups,) sqrt weights."""
+        stack = torch.cat([wg * Rg for wg, Rg in zip(w, self.R, strict=True)])
+        A, c = stack[:, :-1], stack[:, -1]
+        d = torch.linalg.vector_norm(A, dim=0)
+        d = torch.where(d > 0, d, torch.ones_like(d))
+        Q, R = torch.linalg.qr(A / d)
+        U, S, Vh = torch.linalg.svd(R)
+        return _GroupedFactor(d=d, Q=Q, U=U, S=S, Vh=Vh, c=c,
+                              group=self.group, blocks=tuple(len(Rg) for Rg in self.R))
 
 
 def _group_sum(x: torch.Tensor, group: torch.Tensor, n: int) -> torch.Tensor:

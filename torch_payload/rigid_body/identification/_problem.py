@@ -162,7 +162,9 @@ def _extra_names(A3: torch.Tensor, k: int, given: Sequence[str] | None) -> tuple
     if A3.dim() == 3 and n >= k:
         eye = torch.eye(k, dtype=A3.dtype)
         for start in range(10, p - k + 1):
-            if bool((A3[:, :, start:start + k] == eye).all()):
+            # the first sample rules out almost every window before the whole column is read
+            if (bool((A3[0, :, start:start + k] == eye).all())
+                    and bool((A3[:, :, start:start + k] == eye).all())):
                 base = OFFSET_NAMES if k == 6 else tuple(f"offset_{j}" for j in range(k))
                 names_list[start - 10:start - 10 + k] = base
                 break
@@ -178,7 +180,9 @@ def _offset_mask(A3: torch.Tensor, k: int) -> torch.Tensor:
     eye = torch.eye(k, dtype=A3.dtype)
     start = 10
     while start + k <= p:
-        if bool((A3[:, :, start:start + k] == eye).all()):
+        # the first sample rules out almost every window before the whole column is read
+        if (bool((A3[0, :, start:start + k] == eye).all())
+                and bool((A3[:, :, start:start + k] == eye).all())):
             mask[start:start + k] = True
             start += k
         else:

@@ -30,7 +30,12 @@ from torch_payload.rigid_body.identification._knobs import (
     REWEIGHT_RTOL,
     WEIGHT_RATIO_MAX,
 )
-from torch_payload.rigid_body.identification._linalg import _Factor, _factor, _factor_cond_raw
+from torch_payload.rigid_body.identification._linalg import (
+    _Factor,
+    _factor,
+    _factor_cond_raw,
+    _GroupedRows,
+)
 from torch_payload.rigid_body.identification._problem import IdentificationError, _Problem
 from torch_payload.rigid_body.identification._solution import _noise_var, _Solution
 from torch_payload.rigid_body.identification.diagnostics import _rank_error
@@ -39,6 +44,12 @@ __all__ = [
     "_weights_from",
     "_wls",
 ]
+
+
+#: Rows per row type and unknown above which the weighted passes run on each type's rows
+#: compressed to its triangular factor (:class:`~torch_payload.rigid_body.identification.
+#: _linalg._GroupedRows`): the same solution, to rounding; below it the plain QR is as cheap.
+GROUPED_MIN_RATIO = 4
 
 
 def _weights_from(var: torch.Tensor) -> torch.Tensor:
@@ -58,10 +69,26 @@ def _wls(problem: _Problem, name: str) -> tuple[_Solution, _Factor, torch.Tensor
             f"{name}: expected at least as many rows as unknowns ({p}), got {M} rows "
             f"({problem.recordings[0].n_samples} samples); record a longer motion")
     sw0 = problem.user_sqrtw if problem.user_sqrtw is not None else torch.ones(M, dtype=A.dtype)
-    f0 = _factor(A * sw0[:, None])
-    if f0.rank < p:
-        raise _rank_error(problem, f0, name)
-    x0 = f0.solve(b * sw0)
+    # with one weight per row type, each type's rows are compressed once (many rows, few
+    # types: the passes then factorise a few hundred rows, not M)
+    grouped = (_GroupedRows.of(A, b, problem.group, problem.n_groups)
+               if problem.user_sqrtw is None and M > GROUPED_MIN_RATIO * problem.n_groups * p
+               else None)
+
+    def weighted(sw_group: torch.Tensor | None, sw_rows: torch.Tensor
+                 ) -> tuple[_Factor, torch.Tensor]:
+        if grouped is not None and sw_group is not None:
+            fg = grouped.factor(sw_group)
+            if fg.rank < p:
+                raise _rank_error(problem, fg, name)
+            return fg, fg.solve_own()
+        fr = _factor(A * sw_rows[:, None])
+        if fr.rank < p:
+            raise _rank_error(problem, fr, name)
+        return fr, fr.solve(b * sw_rows)
+
+    ones = torch.ones(problem.n_groups, dtype=A.dtype)
+    f0, x0 = weighted(ones if problem.user_sqrtw is None else None, sw0)
     r0 = A @ x0 - b
     sw, f, x, r = sw0, f0, x0, r0
     if problem.user_sqrtw is None:
@@ -70,11 +97,9 @@ def _wls(problem: _Problem, name: str) -> tuple[_Solution, _Factor, torch.Tensor
         # the variances from the weighted residuals fixes that in one or two more passes.
         var = _noise_var(r0, f0.leverage(), problem)
         for _ in range(REWEIGHT_MAX_PASSES):
-            sw = _weights_from(var).sqrt()[problem.group]
-            f = _factor(A * sw[:, None])
-            if f.rank < p:
-                raise _rank_error(problem, f, name)
-            x = f.solve(b * sw)
+            sw_g = _weights_from(var).sqrt()
+            sw = sw_g[problem.group]
+            f, x = weighted(sw_g, sw)
             r = A @ x - b
             new = _noise_var(r, f.leverage(), problem)
             done = bool(((new - var).abs() <= REWEIGHT_RTOL * var.clamp_min(1e-300)).all())

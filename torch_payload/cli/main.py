@@ -12,6 +12,7 @@
         --torque-constants k1,...,k6 --out data/p.parquet
     torch-payload fit --config configs/effort_cartesian.yaml     # LightningCLI
     torch-payload test --config configs/serial_cartesian.yaml --ckpt_path ...
+    torch-payload export --effort-ckpt E.ckpt --wrench-ckpt W.ckpt --out predictor.pt
 
 Exit status: 0 done; 2 refused (a bad argument or input, one line ``torch-payload
 COMMAND: error: ...`` naming it, checked before any work where it can be); 1 an unexpected
@@ -28,7 +29,7 @@ import traceback
 from collections.abc import Callable, Sequence
 from typing import Any, NoReturn
 
-from torch_payload.cli import demo, identify, importing, live, online, simulate
+from torch_payload.cli import demo, export, identify, importing, live, online, simulate
 from torch_payload.cli._args import CommandError
 
 __all__ = ["build_parser", "main"]
@@ -38,7 +39,7 @@ LIGHTNING_COMMANDS = ("fit", "validate", "test", "predict")
 #: Each command module adds its sub-commands (heavy imports happen in their run functions).
 SUBCOMMANDS: tuple[Callable[[Any], None], ...] = (
     demo.add_parser, simulate.add_parser, identify.add_parsers, live.add_parser,
-    importing.add_import_parser, online.add_parsers)
+    importing.add_import_parser, online.add_parsers, export.add_parser)
 
 
 def _run_lightning(argv: Sequence[str]) -> int:

@@ -22,10 +22,29 @@ which is exactly GPyTorch's ``VariationalStrategy`` prediction (mean and margina
 rearranged. The mean costs O(M D) per output. The exact variance costs O(M^2) per output:
 at M = 2,100 a 2,100 x 2,100 matrix-vector product per output, memory bound (6 x 35 MB in
 float64), so it is built only when asked for (``variance=True``). A low-rank
-eigen-approximation of :math:`A_t` does not work: :math:`A_t` is the difference of two
-matrices with eigenvalues up to 1/jitter, so its spectrum is flat and truncating it
+eigen-approximation of :math:`A_t` itself does not work: :math:`A_t` is the difference of
+two matrices with eigenvalues up to 1/jitter, so its spectrum is flat and truncating it
 gives O(1) errors (measured: rank 8 of 32 inducing points, variance off by 1.1 on a unit
 scale).
+
+**Low-rank variance** (``variance_rank=r``). What is truncated instead is the change of the
+inducing outputs' covariance from prior to posterior, unwhitened,
+:math:`\Delta_t = L_t (S_t - I) L_t^T = \Sigma_{u_t} - K_{Z_t Z_t}` (bounded by the prior
+covariance, no 1/jitter in it), whose eigenvalues :math:`\gamma_j` (by magnitude) and
+eigenvectors :math:`h_j` give, since :math:`A_t = K^{-1} \Delta_t K^{-1}`,
+
+.. math::
+
+    \sigma^2_t(x) \approx s_t + \epsilon + \sum_{j \le r} \gamma_j
+    \big(w_j^T k_t(x)\big)^2, \qquad w_j = K_{Z_t Z_t}^{-1} h_j
+
+in O(r M) per output. Its error is at most :math:`|\gamma_{r+1}|\,
+\lVert K^{-1} k_t(x) \rVert^2` (at an inducing point about :math:`|\gamma_{r+1}|`);
+``r = M`` is exact up to rounding. How large the error is depends on how fast
+:math:`|\gamma_j|` falls, i.e. on how many directions the data informed:
+``benchmarks/predictor_latency.py`` measures it (for a trained GP on 18 inputs the
+spectrum falls slowly, and a rank far below M leaves errors of tens of percent in the std
+where the data made it small).
 
 Standardization can be folded in (:meth:`FastSVGP.from_svgp` with ``x_mean`` ...), so the
 same object predicts in physical units; so can a physics prior mean (``prior``, see
@@ -51,7 +70,6 @@ from contextlib import AbstractContextManager, contextmanager, nullcontext
 from typing import TYPE_CHECKING, Final
 
 import torch
-from linear_operator.utils.cholesky import psd_safe_cholesky
 from torch import nn
 
 from torch_payload._validation import check_shape
@@ -60,7 +78,13 @@ from torch_payload.models.features import FeatureSet
 if TYPE_CHECKING:  # svgp imports this module (MultitaskSVGP.precompute); not the reverse
     from torch_payload.models.svgp import MultitaskSVGP
 
-__all__ = ["SINGLE_THREAD_MAX_ROWS", "FastSVGP", "num_threads", "threads_for_rows"]
+__all__ = [
+    "SINGLE_THREAD_MAX_ROWS",
+    "FastSVGP",
+    "low_rank_variance",
+    "num_threads",
+    "threads_for_rows",
+]
 
 #: Predictions of at most this many rows run on one thread (module doc: one row is too
 #: little work for several; batches of rows are left to torch's default).
@@ -90,6 +114,34 @@ def threads_for_rows(rows: int) -> AbstractContextManager[None]:
     return num_threads(1) if rows <= SINGLE_THREAD_MAX_ROWS else nullcontext()
 
 
+@torch.no_grad()
+def low_rank_variance(
+    chol: torch.Tensor, whitened_covar: torch.Tensor, rank: int
+) -> tuple[torch.Tensor, torch.Tensor]:
+    r"""The rank-r variance factor of the module doc, per output (float64).
+
+    Args:
+        chol: ``(T, M, M)`` lower Cholesky factor :math:`L` of :math:`K_{ZZ} + \epsilon I`.
+        whitened_covar: ``(T, M, M)`` whitened variational covariance :math:`S`.
+        rank: r, ``1 <= r <= M``: the eigenpairs of
+            :math:`\Delta = L (S - I) L^T` kept, largest :math:`|\gamma|` first.
+
+    Returns:
+        ``factor: (T, M, r)`` the :math:`w_j = K^{-1} h_j` and ``weight: (T, r)`` the
+        :math:`\gamma_j`, so that :math:`k^T A k \approx \sum_j \gamma_j (w_j^T k)^2` for
+        the full kernel rows :math:`k = k(x, Z)`.
+    """
+    L = chol.to(torch.float64)
+    T, M, _ = L.shape
+    eye = torch.eye(M, dtype=torch.float64, device=L.device)
+    delta = L @ (whitened_covar.to(torch.float64) - eye) @ L.mT
+    gamma, h = torch.linalg.eigh(0.5 * (delta + delta.mT))
+    keep = gamma.abs().argsort(-1, descending=True)[..., :rank]  # (T, r)
+    weight = torch.gather(gamma, -1, keep)
+    h_r = torch.gather(h, -1, keep.unsqueeze(-2).expand(T, M, rank))
+    return torch.cholesky_solve(h_r, L, upper=False), weight
+
+
 class FastSVGP(nn.Module):
     """Frozen mean/variance predictor of a multi-output SVGP; build with :meth:`from_svgp`.
 
@@ -99,7 +151,8 @@ class FastSVGP(nn.Module):
     Attributes:
         feature_set: the columns, when built from a model that has them (physical units),
             else ``None`` (standardized units).
-        has_variance: whether :math:`A_t` was built (:meth:`predict` needs it).
+        has_variance: whether the variance was built (:meth:`predict` needs it): exact
+            (:math:`A_t`) or, with :attr:`variance_rank`, its rank-r form (module doc).
         prior: a module mapping ``x: (N, D)`` (physical units) to the prior mean
             ``(N, T)`` in the targets' units, added to every prediction; or ``None``.
     """
@@ -112,7 +165,9 @@ class FastSVGP(nn.Module):
     constant: torch.Tensor  # (T,) prior mean c_t
     prior_var: torch.Tensor  # (T,) outputscale + jitter
     noise: torch.Tensor  # (T,) likelihood noise variance
-    var_matrix: torch.Tensor  # (T, M, M) outputscale^2 * A, or (T, 0, 0) without variance
+    var_matrix: torch.Tensor  # (T, M, M) outputscale^2 * A, or (T, 0, 0) (none, low rank)
+    var_factor: torch.Tensor  # (T, M, r) outputscale * w_j (low rank), or (T, M, 0)
+    var_weight: torch.Tensor  # (T, r) gamma_j (low rank), or (T, 0)
     y_mean: torch.Tensor  # (T,)
     y_std: torch.Tensor  # (T,)
 
@@ -121,6 +176,8 @@ class FastSVGP(nn.Module):
         super().__init__()
         self.feature_set: FeatureSet | None = None
         self.has_variance = False
+        #: rank r of the low-rank variance (module doc), or ``None`` (exact, or no variance)
+        self.variance_rank: int | None = None
         self.prior: nn.Module | None = None
 
     @property
@@ -147,6 +204,7 @@ class FastSVGP(nn.Module):
         y_std: torch.Tensor | None = None,
         feature_set: FeatureSet | None = None,
         prior: nn.Module | None = None,
+        variance_rank: int | None = None,
     ) -> FastSVGP:
         """Precompute the predictor of ``model``'s current parameters.
 
@@ -161,7 +219,11 @@ class FastSVGP(nn.Module):
             feature_set: recorded on the predictor (for the serial predictor).
             prior: physics prior mean, in physical units (so only with the standardizers
                 folded in); a frozen copy is kept.
+            variance_rank: build the rank-r variance of the module doc (``1 <= r <= M``)
+                instead of the exact :math:`A_t`; ``None``: exact.
         """
+        from linear_operator.utils.cholesky import psd_safe_cholesky
+
         strategy = model.base_strategy
         if not bool(strategy.variational_params_initialized.item()):
             strategy._variational_distribution.initialize_variational_distribution(
@@ -225,8 +287,21 @@ class FastSVGP(nn.Module):
         put("noise", noise)
         put("y_mean", mean_or_zero(y_mean, T))
         put("y_std", ys)
-        if not variance:
+        if variance_rank is not None and not (
+            isinstance(variance_rank, int) and 1 <= variance_rank <= M
+        ):
+            raise ValueError(f"variance_rank: expected an int in 1..{M} (M), got {variance_rank!r}")
+        put("var_factor", torch.zeros(T, M, 0, dtype=torch.float64, device=dev))
+        put("var_weight", torch.zeros(T, 0, dtype=torch.float64, device=dev))
+        if not variance or variance_rank is not None:
             put("var_matrix", torch.zeros(T, 0, 0, dtype=torch.float64, device=dev))
+        if not variance:
+            return self
+        if variance_rank is not None:
+            factor, weight = low_rank_variance(chol, S, variance_rank)
+            put("var_factor", factor * outputscale.reshape(T, 1, 1))
+            put("var_weight", weight)
+            self.variance_rank = variance_rank
             return self
         linv = torch.linalg.solve_triangular(chol, eye.expand(T, M, M), upper=False)  # L^-1
         A = linv.mT @ (S - eye) @ linv
@@ -284,8 +359,12 @@ class FastSVGP(nn.Module):
             k = self._kernel_rows(flat)  # (N, T, M)
             mean = self.constant + torch.einsum("ntm,tm->nt", k, self.alpha)
             # (T, N, M) @ (T, M, M): one batched matrix product, then a row-wise dot.
-            kt = k.transpose(0, 1)
-            quad = ((kt @ self.var_matrix) * kt).sum(-1).transpose(0, 1)
+            if self.variance_rank is None:
+                kt = k.transpose(0, 1)
+                quad = ((kt @ self.var_matrix) * kt).sum(-1).transpose(0, 1)
+            else:  # (N, T, M) x (T, M, r): the r features per output, weighted squares
+                a = torch.einsum("ntm,tmr->ntr", k, self.var_factor)
+                quad = (a.square() * self.var_weight).sum(-1)
             var = (self.prior_var + quad).clamp_min(0.0)
             if observation_noise:
                 var = var + self.noise

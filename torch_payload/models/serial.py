@@ -29,6 +29,9 @@ From two trained checkpoints, in physical units (:meth:`SerialPredictor.from_che
 
 A single sample (``sensors: (30,)`` or ``(1, 30)``) runs on one thread
 (:func:`~torch_payload.models.fast.threads_for_rows`).
+
+For a robot: :meth:`SerialPredictor.export` writes one TorchScript file with mean and
+(low-rank) variance that runs with torch alone (:mod:`torch_payload.models.export`).
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final, Protocol
 
 import torch
@@ -182,6 +186,26 @@ class SerialPredictor(nn.Module):
         from torch_payload.lightning.serial import load_serial_predictor
 
         return load_serial_predictor(effort_checkpoint, wrench_checkpoint, columns=columns)
+
+    def export(
+        self, path: str | os.PathLike[str], *, rank: int | str | None = "default"
+    ) -> Path:
+        """Write this predictor as one TorchScript file, mean and variance, loadable
+        without the training stack (:func:`torch_payload.models.export.export_serial`;
+        load it with :func:`torch_payload.models.export.load_predictor`).
+
+        Args:
+            path: the file (written atomically).
+            rank: variance rank per output; ``"default"``:
+                :data:`~torch_payload.models.export.DEFAULT_RANK`; ``None``: exact.
+        """
+        from torch_payload.models.export import DEFAULT_RANK, export_serial
+
+        if rank == "default":
+            rank = DEFAULT_RANK
+        if isinstance(rank, str):
+            raise ValueError(f"rank: expected an int, None or 'default', got {rank!r}")
+        return export_serial(self, path, rank=rank)
 
     def precompute(self, *, variance: bool = True) -> SerialPredictor:
         """The same predictor over both models' fast paths (``model.precompute()``)."""

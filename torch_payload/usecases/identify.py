@@ -1382,9 +1382,11 @@ def _identifiable_columns(A: torch.Tensor, *, first: int) -> list[int]:
     alive = torch.nonzero(norms[first:] > ZERO_COLUMN_RTOL * float(norms[first:].max())
                           )[:, 0] if norms.numel() > first else torch.zeros(0, dtype=torch.long)
     A = A / norms.clamp_min(1e-300)
-    Q, _ = torch.linalg.qr(A[:, :first])
-    rest = A[:, first:][:, alive]
-    rest = rest - Q @ (Q.T @ rest)
+    # A = Q R with R = [[R11, R12], [0, R22]]: the link columns with the first ones
+    # projected out are Q2 R22, and a pivoted QR of the small R22 decides their rank and
+    # order exactly as one of the M projected rows would (Q2 has orthonormal columns)
+    R_all = torch.linalg.qr(torch.cat((A[:, :first], A[:, first:][:, alive]), 1), mode="r").R
+    rest = R_all[first:, first:]
     _, R, piv = scipy.linalg.qr(rest.numpy(), mode="economic", pivoting=True)
     d = np.abs(np.diag(R))
     rank = int((d > BASE_PARAMETER_TOL * max(d[0], 1e-300)).sum()) if d.size else 0

@@ -12,12 +12,13 @@ import json
 import math
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 import torch
 
-from torch_payload.datasets import Dataset, read_dataset
+from torch_payload.datasets import Dataset, read_dataset, write_dataset
 from torch_payload.kinematics import SensorKinematics
 from torch_payload.rigid_body import InertialParameters, regressor, solve_ols, with_offsets
 from torch_payload.signal import (
@@ -444,3 +445,34 @@ def test_filter_variance_inflation_is_what_filtered_noise_hides() -> None:
     naive = f.var(1).mean() / n  # what a recursion weighing each sample alike reports
     actual = f.mean(1).var()
     assert abs(actual / naive / kappa - 1.0) < 0.25
+
+
+def _scaled_effort(path: Path, joint: int, factor: float, out: Path) -> Path:
+    ds = read_dataset(path)
+    fr = ds.frame.copy()
+    fr[f"effort_{joint + 1}"] *= factor
+    write_dataset(fr, ds.metadata, out)
+    return out
+
+
+def test_gain_uncertainty_in_the_online_std_is_the_gains_effect(rec: dict[str, Path],
+                                                                tmp_path: Path) -> None:
+    """The effort route's std carries what uncertain drive gains do to the estimate: with
+    ``gain_std`` g, the added variance is g^2 times the sum over joints of the squared
+    response to a unit relative gain error. Checked against finite differences of whole
+    runs with one joint's efforts scaled (the recursion is linear in the measurements)."""
+    kw: dict[str, Any] = {"calibration": rec["cal"], "source": "effort", "detect": False}
+    base = run_online(rec["box"], gain_std=0.0, **kw)
+    with_gains = run_online(rec["box"], gain_std=0.1, **kw)
+    np.testing.assert_array_equal(with_gains.estimate, base.estimate)
+    added = np.sqrt(with_gains.std[-1] ** 2 - base.std[-1] ** 2) / 0.1
+    delta = 1e-3
+    fd = np.zeros_like(added)
+    for j in range(6):
+        run = run_online(_scaled_effort(rec["box"], j, 1.0 + delta, tmp_path / f"g{j}.parquet"),
+                         gain_std=0.0, **kw)
+        fd += ((run.estimate[-1] - base.estimate[-1]) / delta) ** 2
+    fd = np.sqrt(fd)
+    assert fd[0] > 1e-3  # a gain error moves the mass: the check compares something
+    np.testing.assert_allclose(added[:10], fd[:10], rtol=1e-5, atol=1e-9)
+    assert any("drive gains taken as 10 %" in n for n in with_gains.notes)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -22,6 +22,7 @@ from torch_payload.rigid_body.recursive import (
     DEFAULT_MEMORY_S,
     ChangeDetector,
     OnlineMethod,
+    RecursiveEstimator,
     effort_estimator,
     forgetting_factor,
     wrench_estimator,
@@ -259,6 +260,7 @@ def run_online(
     detector: ChangeDetector | None = None,
     filtering: str = "regressor",
     per_sample: bool = False,
+    gain_std: float | None = None,
 ) -> OnlineRun:
     """Run the online estimator over one or more recordings, sample by sample.
 
@@ -292,6 +294,12 @@ def run_online(
             every cycle) and time the whole step (:attr:`OnlineRun.update_us`), instead of
             building the rows vectorised over the recording first and timing the updates;
             the same numbers to rounding.
+        gain_std: effort route: the relative uncertainty of each joint's drive gain
+            (torque constant), as ``identify``'s ``--gain-std``; default from how the efforts
+            were recorded (10 % for currents times given constants, 5 % for the
+            controller's own, 0 for torques). Its effect on the estimate (the same
+            recursion run on each joint's effort alone, its sensitivity) is added to the
+            std, as the batch route adds it.
 
     Returns:
         :class:`OnlineRun`.
@@ -494,6 +502,24 @@ def run_online(
     # the reduced chi-square of the residuals so far, as a batch fit scales by its
     # residual variance; never below the weights' own scale
     std *= np.sqrt(np.fmax(np.nan_to_num(chi2, nan=1.0), 1.0))[:, None]
+    if source == "effort":
+        from torch_payload.usecases.identify import _gain_std_default
+
+        gs = _gain_std_default(datasets[0]) if gain_std is None else float(gain_std)
+        if gs > 0:
+            assert cal is not None and cal.friction_std is not None and ns is not None
+            fr_std = [v * fr_scale for v in cal.friction_std]
+            ns_e = ns
+            sens = _gain_sensitivity(
+                fast, dyn, sigs, cal.coulomb_velocity,
+                lambda: effort_estimator(
+                    noise_std=ns_e, friction_mean=[0.0] * len(fr_std), friction_std=fr_std,
+                    friction_names=dyn.friction_names, method=method, forgetting=lam))
+            std = np.sqrt(std**2 + (gs * sens) ** 2)
+            notes.append(
+                f"drive gains taken as {100 * gs:g} % uncertain per joint (the efforts are "
+                "currents times torque constants): the std includes their effect on the "
+                "estimate; calibrate them with a batch identify --reference")
     if (source == "wrench" and gripper is not None and cal is not None and phi_gripper is None
             and cal.phi_gripper_covariance is not None):
         var_g = np.diagonal(np.asarray(cal.phi_gripper_covariance, dtype=np.float64))
@@ -505,6 +531,33 @@ def run_online(
                     timed="step" if per_sample else "update")
     _score(run)
     return run
+
+
+def _gain_sensitivity(fast: Any, dyn: Any, sigs: Sequence[OnlineSignals],
+                      coulomb_velocity: float, make: Callable[[], RecursiveEstimator]
+                      ) -> _Array:
+    """``(N, p)``: the root-sum-square over joints of the estimate's response to a unit
+    relative error of each joint's drive gain. A gain error ``d_j`` adds ``d_j e_j`` (the
+    joint's effort, through the same mask and row filter) to the joint's measurement; the
+    recursion is linear in the measurements, so the response is the same recursion
+    (prior mean zero, no change detection) run on that column alone."""
+    parts = []
+    for sig in sigs:
+        Yp, _, moving = _effort_stream_rows(fast, sig)
+        parts.append((np.concatenate((Yp, _friction_rows(dyn, sig, moving, coulomb_velocity)),
+                                     -1), sig.filter_rows(sig.effort * moving)))
+    A = np.ascontiguousarray(np.concatenate([a for a, _ in parts]))
+    E = np.concatenate([e for _, e in parts])
+    n, k, p = A.shape
+    out = np.zeros((n, p))
+    for j in range(k):
+        est = make()
+        y = np.zeros((n, k))
+        y[:, j] = E[:, j]
+        for i in range(n):
+            est.update(A[i], y[i])
+            out[i] += est.estimate_numpy**2
+    return np.sqrt(out)
 
 
 def _segments(ds: Dataset, body: str, gripper: InertialParameters | None,

@@ -145,3 +145,53 @@ def test_refusals(tiny_path: Path, make_trainer: Callable[..., pl.Trainer]) -> N
     dm = PayloadDataModule(str(tiny_path), features="wrench")
     with pytest.raises(ValueError, match=r"data\.features: the data module serves 'wrench'"):
         make_trainer(max_steps=1).fit(EffortGP(num_inducing=4), datamodule=dm)
+
+
+def _effort_only(src: Path, dst: Path) -> Path:
+    """``src`` as a joint-currents-only import writes it: wrench zeros, ``wrench_source``
+    saying there was none (``import --no-wrench``)."""
+    import dataclasses
+
+    from torch_payload.datasets import WRENCH_COLUMNS, write_dataset
+
+    ds = read_dataset(src)
+    frame = ds.frame.copy()
+    frame[list(WRENCH_COLUMNS)] = 0.0
+    meta = dataclasses.replace(ds.metadata, extra={**ds.metadata.extra,
+                                                   "wrench_source": "none (--no-wrench)"})
+    write_dataset(frame, meta, dst)
+    return dst
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_file_split_keeps_each_file_whole(tiny_path: Path, live_path: Path, tmp_path: Path,
+                                          seed: int) -> None:
+    """split="file": every file's rows are in exactly one split (a run of a real robot is
+    one file, cut into several trajectories by its rests)."""
+    import shutil
+
+    paths = [str(tiny_path), str(live_path)]
+    for i in range(2):  # four files, two of them copies under other names
+        paths.append(str(shutil.copy(tiny_path, tmp_path / f"copy{i}.parquet")))
+    dm = _dm(paths, split="file", seed=seed, val_fraction=0.25, test_fraction=0.25)
+    owner: dict[int, str] = {}
+    for name in ("train", "val", "test"):
+        for source, _ in dm.split_trajectories(name):
+            assert owner.setdefault(source, name) == name, (source, owner[source], name)
+    assert sorted(owner) == [0, 1, 2, 3]
+    assert sorted(owner.values()) == ["test", "train", "train", "val"]
+    assert dm.protocol == PROTOCOL_LABELS["file"] and dm.stage_prefix("test") == "test"
+
+
+def test_effort_only_files_serve_an_effort_model_and_refuse_a_wrench_one(
+        tiny_path: Path, tmp_path: Path) -> None:
+    from torch_payload.datasets import DatasetError
+
+    path = _effort_only(tiny_path, tmp_path / "effort_only.parquet")
+    dm = _dm(str(path))
+    x, y = dm.train_arrays()
+    assert y.shape[1] == 6 and bool(torch.isfinite(x).all()) and float(y.abs().max()) > 0
+    for features in ("wrench", {"inputs": ["q", "qd", "qdd", "fz"], "targets": ["effort"]}):
+        wrench = PayloadDataModule(str(path), features=features)
+        with pytest.raises(DatasetError, match=r"imported without a wrench .* uses \["):
+            wrench.setup("fit")

@@ -379,3 +379,56 @@ def test_calibrate_refuses_part_of_the_wrench() -> None:
     x = _states((50,))
     with pytest.raises(ValueError, match="calibrate: the gripper needs all six wrench"):
         prior.calibrate(x, torch.zeros(50, 2, dtype=torch.float64))
+
+
+def test_calibrate_recovers_offsets_load_friction_and_links() -> None:
+    """A unit with current-sensor offsets and friction growing with the carried torque
+    (the default terms), and one with other links than its URDF's (``links``):
+    calibrate() predicts their efforts exactly and finds the per-joint numbers back.
+    (Both at once is not linear, the load friction's |tau_rb| then depends on the links; two
+    passes approximate it.) Tolerances: float64 least squares of ~3,000 x 6 rows with
+    columns over 4 decades (~1e-9 relative)."""
+    fs = resolve_features("effort")
+    x = _states((3000,), seed=5)
+    x[:500, 6:12] *= 1e-2
+    unit = RigidBodyPrior(fs, URDF)
+    with torch.no_grad():
+        unit.effort_offset.copy_(torch.tensor([0.5, -1.0, 0.3, 0.1, -0.05, 0.02]))
+        unit.load_friction.copy_(torch.tensor([0.0, 0.06, 0.07, 0.02, 0.0, 0.0]))
+        unit.friction.mul_(1.2)
+    y = unit(x)
+    prior = RigidBodyPrior(fs, URDF)
+    prior.calibrate(x, y)
+    torch.testing.assert_close(prior(x), y, rtol=0, atol=1e-7 * float(y.abs().max()))
+    for name in ("effort_offset", "load_friction", "friction"):
+        torch.testing.assert_close(getattr(prior, name), getattr(unit, name), rtol=0,
+                                   atol=1e-6)
+    links = RigidBodyPrior(fs, URDF)
+    with torch.no_grad():
+        links.phi_links.mul_(1.0 + 0.1 * torch.sin(torch.arange(60.0)).reshape(6, 10))
+    y = links(x)
+    prior = RigidBodyPrior(fs, URDF)
+    out = prior.calibrate(x, y, terms=("friction", "rotor_inertia", "offset", "links"))
+    assert out["link_parameters"]  # some combinations fitted
+    torch.testing.assert_close(prior(x), y, rtol=0, atol=1e-7 * float(y.abs().max()))
+    plain = RigidBodyPrior(fs, URDF)
+    plain.calibrate(x, y)  # without the links the error stays
+    assert float((plain(x) - y).abs().max()) > 1e3 * float((prior(x) - y).abs().max())
+
+
+def test_a_prior_saved_before_offsets_and_load_friction_loads() -> None:
+    fs = resolve_features("effort")
+    prior = RigidBodyPrior(fs, URDF)
+    state = {k: v for k, v in prior.state_dict().items()
+             if k not in ("effort_offset", "load_friction")}
+    fresh = RigidBodyPrior(fs)
+    fresh.load_state_dict(state)
+    x = _states((7,))
+    torch.testing.assert_close(fresh(x), prior(x), rtol=0, atol=0)
+
+
+def test_calibrate_refuses_unknown_terms() -> None:
+    prior = RigidBodyPrior(resolve_features("effort"), URDF)
+    x = _states((50,))
+    with pytest.raises(ValueError, match=r"terms: unknown \['gears'\]"):
+        prior.calibrate(x, torch.zeros(50, 6, dtype=torch.float64), terms=("gears",))

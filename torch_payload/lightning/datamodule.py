@@ -1,9 +1,13 @@
 """The LightningDataModule over torch_payload datasets: splits, subsampling, generation.
 
-Two split protocols:
+Three split protocols:
 
 - ``"trajectory"`` (default): whole trajectories go to train, validation or test; no
   trajectory is in two splits. This is what "test" and "live" mean in this project.
+- ``"file"``: whole files (recordings) go to train, validation or test. An imported
+  recording is one run of the robot, which the import splits into trajectories at rests
+  and gaps; the pieces of one run share its motion and its day, so a test on new runs
+  leaves whole files out (the real UR10e's ``configs/effort_ur10e_real.yaml``).
 - ``"shuffled_rows"``: rows are shuffled and split regardless of trajectory -- the
   study's protocol (its Sec. 4.1: shuffle, 80/20). Rows of one trajectory land in train
   and test, so its test scores measure interpolation between neighbouring samples, not
@@ -19,6 +23,12 @@ fell into that split). Standardizers are not fitted here: the model fits them on
 
 Files are read in :meth:`~PayloadDataModule.setup` and generated (when missing) in
 :meth:`~PayloadDataModule.prepare_data`, never in ``__init__``.
+
+Imported files may lack a signal: a recording of joint currents only (``import
+--no-wrench``) has zeros in ``fx .. tz`` and says so in its metadata (``wrench_source``
+``"none ..."``), likewise ``--effort none``. Such files serve any feature set that does not
+read or predict the missing columns (an effort model on a robot without an F/T sensor);
+:meth:`~PayloadDataModule.setup` refuses one that does, naming the file and the columns.
 
 The robot: ``robot`` is the URDF the data was recorded with (default the shipped
 ``urdf/ur5.urdf``), ``base_frame`` / ``sensor_frame`` the chain from the inertial base to
@@ -50,8 +60,10 @@ from torch.utils.data import DataLoader, Dataset, TensorDataset
 
 from torch_payload.constants import DEFAULT_BASE_FRAME, DEFAULT_SENSOR_FRAME
 from torch_payload.datasets import (
+    EFFORT_COLUMNS,
     N_JOINTS,
     SENSOR_COLUMNS,
+    WRENCH_COLUMNS,
     DatasetError,
     DatasetMetadata,
     read_dataset,
@@ -80,6 +92,7 @@ DEFAULT_GENERATION: Final[dict[str, Any]] = {"dataset": "cartesian", "trajectori
 #: How each split protocol is labelled wherever it is reported.
 PROTOCOL_LABELS: Final[dict[str, str]] = {
     "trajectory": "trajectory split: validation/test trajectories are never seen in training",
+    "file": "file split: validation/test recordings (whole files) are never seen in training",
     "shuffled_rows": (
         "shuffled-row split (the study's protocol): rows of the same trajectories are in"
         " train and test, so scores measure interpolation, not new trajectories"
@@ -87,7 +100,7 @@ PROTOCOL_LABELS: Final[dict[str, str]] = {
 }
 
 
-Split = Literal["trajectory", "shuffled_rows"]
+Split = Literal["trajectory", "file", "shuffled_rows"]
 PredictSplit = Literal["train", "val", "test", "all"]
 
 
@@ -128,7 +141,8 @@ class PayloadDataModule(pl.LightningDataModule):
         features: the feature set: a preset (``"effort"``, ``"wrench"``) or
             ``{"inputs": [...], "targets": [...]}``; ``None`` (default) takes the model's
             (``trainer.lightning_module.feature_set``).
-        split: ``"trajectory"`` or ``"shuffled_rows"`` (the study's; see the module doc).
+        split: ``"trajectory"``, ``"file"`` (whole recordings) or ``"shuffled_rows"`` (the
+            study's; see the module doc).
         val_fraction: share of trajectories (or rows) for validation; ignored with
             ``n_folds``.
         test_fraction: share for test, taken first. ``1.0`` makes the whole file a test set
@@ -243,7 +257,7 @@ class PayloadDataModule(pl.LightningDataModule):
 
     def stage_prefix(self, stage: str) -> str:
         """Metric prefix: ``"val"``/``"test"``; ``"val_shuffled_rows"``... for the study's split."""
-        return stage if self.split == "trajectory" else f"{stage}_shuffled_rows"
+        return f"{stage}_shuffled_rows" if self.split == "shuffled_rows" else stage
 
     @property
     def metadata(self) -> DatasetMetadata:
@@ -396,6 +410,7 @@ class PayloadDataModule(pl.LightningDataModule):
         robot = self.robot_description()
         for i, (path, meta) in enumerate(zip(self.paths, metas, strict=True)):
             self._check_recorded_robot(f"paths[{i}]: {str(path)!r}", meta, robot)
+            self._check_signals(f"paths[{i}]: {str(path)!r}", meta, fs)
         self.metadata_by_source = metas
         import pandas as pd
 
@@ -455,6 +470,21 @@ class PayloadDataModule(pl.LightningDataModule):
                     f" {getattr(self, key)!r}; pass --{flag} {recorded} (or data.{key})"
                 )
 
+    @staticmethod
+    def _check_signals(where: str, meta: DatasetMetadata, fs: FeatureSet) -> None:
+        """Refuse a feature set that reads or predicts a signal the file was imported
+        without (its columns are zeros, ``extra["<signal>_source"]`` starts with ``none``)."""
+        for signal, columns in (("wrench", WRENCH_COLUMNS), ("effort", EFFORT_COLUMNS)):
+            if not str(meta.extra.get(f"{signal}_source", "")).startswith("none"):
+                continue
+            if used := [c for c in (*fs.inputs, *fs.targets) if c in columns]:
+                raise DatasetError(
+                    f"{where} was imported without a {signal} (its {columns[0]}..{columns[-1]}"
+                    f" are zeros), but the feature set {fs.describe()} uses {used}; give"
+                    f" recordings with a {signal}, or a model that does not use it"
+                    + (" (EffortGP, features 'effort')" if signal == "wrench" else "")
+                )
+
     # ------------------------------------------------------------------ splits
 
     def _resolve_feature_set(self) -> FeatureSet:
@@ -473,9 +503,10 @@ class PayloadDataModule(pl.LightningDataModule):
     def _make_splits(self, key: np.ndarray, n_traj: int) -> dict[str, np.ndarray]:
         rng = np.random.default_rng(self.seed)
         n_rows = len(key)
-        # Units that are split: trajectories (keys) or rows.
-        n_units = n_traj if self.split == "trajectory" else n_rows
-        what = "trajectories" if self.split == "trajectory" else "rows"
+        # Units that are split: trajectories (keys), files (sources) or rows.
+        source = self._arrays["source"].numpy() if self._arrays else None
+        n_units = {"trajectory": n_traj, "file": len(self.paths)}.get(self.split, n_rows)
+        what = {"trajectory": "trajectories", "file": "files"}.get(self.split, "rows")
         perm = rng.permutation(n_units)
         n_test = n_units if self.test_fraction >= 1 else _share(n_units, self.test_fraction)
         test_u, rest = perm[:n_test], perm[n_test:]
@@ -499,6 +530,9 @@ class PayloadDataModule(pl.LightningDataModule):
             )
         if self.split == "trajectory":
             unit_of_row = key
+        elif self.split == "file":
+            assert source is not None
+            unit_of_row = source
         else:
             unit_of_row = np.arange(n_rows)
         out: dict[str, np.ndarray] = {}

@@ -45,10 +45,24 @@ against ``joint_torques``.
 
 ``prior="rigid_body_calibrated"`` is the same physics with the unit-specific numbers fitted
 to the training rows before the GP is (:meth:`RigidBodyPrior.calibrate`): per joint the
-Coulomb and viscous friction and the rotor inertia, and the gripper's inertial parameters;
-the links stay the URDF's. A GP on the residual of a wrong friction model has to learn a
-sharp function of each qd from a few thousand rows and does that badly on new
-trajectories; three numbers per joint do it from the same rows.
+Coulomb and viscous friction, the rotor inertia, a constant offset and a Coulomb friction
+that grows with the torque the joint carries (on request also the identifiable
+combinations of the links' inertial parameters, ``terms=(..., "links")``); and the
+gripper's inertial parameters (wrench targets). The effort model is then
+
+.. math:: m_\tau = \tau_{rb}(q, \dot q, \ddot q; \phi_{links} + \delta)
+          + I_{rotor} \ddot q + f_v \dot q
+          + (f_c + \mu\, |\tau_{rb}|) \tanh(\dot q / v_c) + o
+
+A GP on the residual of a wrong friction model has to learn a sharp function of each qd
+from a few thousand rows and does that badly on new trajectories; a few numbers per joint
+do it from the same rows. A real arm (the UR10e of ``benchmarks/real_ur10e_gp.py``) also
+needs the load-dependent friction of its gears and the offsets of its current sensors; its
+links' corrections did not carry over to new runs there. Drive gains (torque constants) are
+not fitted: without a known mass a joint's gain trades off against its links' and
+friction's numbers (scaling them all scales the efforts); import the efforts with the
+controller's constants (``--torque-constants controller``) or calibrate them on a
+reference with ``identify --reference``.
 
 The chain's numbers are buffers, so a ``state_dict`` (and a checkpoint) carries the
 physics the GP was trained against; :class:`RigidBodyPrior` can be made without a URDF
@@ -71,13 +85,13 @@ from torch_payload.datasets import (
     WRENCH_COLUMNS,
     robot_hash,
 )
-from torch_payload.kinematics.chain import ChainDynamics, urdf_bytes
+from torch_payload.kinematics.chain import ChainDynamics, ChainState, urdf_bytes
 from torch_payload.kinematics.dynamics import check_coulomb_velocity, coulomb_term
 from torch_payload.models.features import FeatureSet
-from torch_payload.rigid_body import predict_wrench, regressor
+from torch_payload.rigid_body import PHI_NAMES, predict_wrench, regressor
 
-__all__ = ["COULOMB_VELOCITY", "COULOMB_VELOCITY_CANDIDATES", "PRIORS", "RigidBodyPrior",
-           "check_prior_features"]
+__all__ = ["CALIBRATION_TERMS", "COULOMB_VELOCITY", "COULOMB_VELOCITY_CANDIDATES",
+           "DEFAULT_CALIBRATION_TERMS", "PRIORS", "RigidBodyPrior", "check_prior_features"]
 
 #: The prior options of :class:`~torch_payload.models.GPPredictor`.
 PRIORS: Final = ("none", "rigid_body", "rigid_body_calibrated")
@@ -96,6 +110,25 @@ COULOMB_VELOCITY_CANDIDATES: Final = (3e-4, 1e-3, 3e-3, 1e-2, 3e-2)
 COULOMB_VELOCITY: Final = 1e-2
 
 _N_JOINTS: Final = len(Q_COLUMNS)
+
+#: The effort terms :meth:`RigidBodyPrior.calibrate` can fit:
+#: ``friction`` (viscous f_v and Coulomb f_c, with v_c), ``rotor_inertia``, ``offset`` (a
+#: constant per joint: a current sensor's zero), ``load_friction`` (mu |tau_rb| tanh(qd /
+#: v_c): gear friction grows with the carried torque; mu 0.06-0.07 on the real UR10e's J2,
+#: J3, ``usecases/identify.py``), ``links`` (the identifiable combinations of the links'
+#: inertial parameters; only with all six efforts as targets).
+CALIBRATION_TERMS: Final = ("friction", "rotor_inertia", "offset", "load_friction", "links")
+#: What ``prior="rigid_body_calibrated"`` fits (:meth:`RigidBodyPrior.calibrate`'s
+#: default): all but ``links``. On the real UR10e (``benchmarks/real_ur10e_gp.py``, 6 runs
+#: for training, 3 other runs to test) the link corrections left the calibrated physics'
+#: held-out RMSE the same to +-0.1 N m per joint (34 combinations fitted) and took 3x the
+#: time; the load friction took J2 from 4.5 to 3.9 N m and J3 from 2.2 to 1.9.
+DEFAULT_CALIBRATION_TERMS: Final = ("friction", "rotor_inertia", "offset", "load_friction")
+
+#: Relative pivot below which a link combination is not fitted (the column-scaled,
+#: projected link columns' pivoted QR): rounding is ~1e-12; 1e-6 also leaves combinations
+#: the training motion hardly excites, which would fit noise and not transfer to new motion.
+LINK_PIVOT_TOL: Final = 1e-6
 
 
 def check_prior_features(fs: FeatureSet, prior: str) -> None:
@@ -145,6 +178,8 @@ class RigidBodyPrior(ChainDynamics):
     qd_index: torch.Tensor
     qdd_index: torch.Tensor
     target_index: torch.Tensor  # (T,) long, into cat(effort (6), wrench (6))
+    effort_offset: torch.Tensor  # (n,) [N m], calibrated constant per joint (0: the URDF)
+    load_friction: torch.Tensor  # (n,) mu, Coulomb friction per N m carried (0: the URDF)
 
     def __init__(
         self,
@@ -167,6 +202,8 @@ class RigidBodyPrior(ChainDynamics):
         self.robot_hash: str | None = None
         self.register_buffer("coulomb_velocity",
                              torch.tensor(float(coulomb_velocity), dtype=torch.float64))
+        self.register_buffer("effort_offset", torch.zeros(_N_JOINTS, dtype=torch.float64))
+        self.register_buffer("load_friction", torch.zeros(_N_JOINTS, dtype=torch.float64))
         pos = {c: i for i, c in enumerate(feature_set.inputs)}
         for name, cols in (("q_index", Q_COLUMNS), ("qd_index", QD_COLUMNS),
                            ("qdd_index", QDD_COLUMNS)):
@@ -205,6 +242,8 @@ class RigidBodyPrior(ChainDynamics):
         self.build_chain(data, base_frame=base_frame, sensor_frame=sensor_frame)
         # the URDF's physics, whole: a calibration (calibrate()) does not survive a rebuild
         self.coulomb_velocity.fill_(self._coulomb_velocity0)
+        self.effort_offset.zero_()
+        self.load_friction.zero_()
         self.calibration = None
         self.robot_hash = robot_hash(data)
         return self
@@ -226,25 +265,48 @@ class RigidBodyPrior(ChainDynamics):
         chain = self.chain_state(q, qd, qdd)
         effort = wrench = None
         if self._needs_effort:
-            effort = (self.chain_torques(chain) + self.rotor_inertia * qdd + self.damping * qd
-                      + self.friction * coulomb_term(qd, float(self.coulomb_velocity)))
+            tau_rb = self.chain_torques(chain)
+            shape = coulomb_term(qd, float(self.coulomb_velocity))
+            effort = (tau_rb + self.rotor_inertia * qdd + self.damping * qd
+                      + (self.friction + self.load_friction * tau_rb.abs()) * shape
+                      + self.effort_offset)
         if self._needs_wrench:
             wrench = predict_wrench(self.phi_gripper, *self.mf_motion(chain), q.new_zeros(3))
         return effort, wrench
 
-    @torch.no_grad()
-    def calibrate(self, x: torch.Tensor, y: torch.Tensor) -> dict[str, object]:
-        """Fit the prior's unit-specific numbers to training rows (``prior=
-        "rigid_body_calibrated"``), by linear least squares; the link inertias stay the
-        URDF's.
+    def _load_from_state_dict(self, state_dict: dict[str, torch.Tensor], prefix: str,
+                              *args: object, **kwargs: object) -> None:
+        # a prior saved before the offset and load friction existed had neither: zeros
+        for name in ("effort_offset", "load_friction"):
+            state_dict.setdefault(prefix + name, torch.zeros(_N_JOINTS, dtype=torch.float64))
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
-        - Efforts: per joint with an effort target, Coulomb :math:`f_c`, viscous
-          :math:`f_v` and rotor inertia :math:`I_r` of
-          :math:`y_j - \\tau_{rb,j} = f_c \\tanh(\\dot q_j / v_c) + f_v \\dot q_j
-          + I_r \\ddot q_j`, with one :math:`v_c` for all joints, the candidate of
-          :data:`COULOMB_VELOCITY_CANDIDATES` with the smallest residual. A unit's friction
-          differs from its datasheet's by tens of percent (the perturbed plant's 0.7-1.5x),
-          and MuJoCo's soft Coulomb friction has no single v_c.
+    @torch.no_grad()
+    def calibrate(self, x: torch.Tensor, y: torch.Tensor, *,
+                  terms: tuple[str, ...] | list[str] = DEFAULT_CALIBRATION_TERMS
+                  ) -> dict[str, object]:
+        r"""Fit the prior's unit-specific numbers to training rows (``prior=
+        "rigid_body_calibrated"``), by linear least squares.
+
+        - Efforts: the ``terms`` of :data:`CALIBRATION_TERMS` (default
+          :data:`DEFAULT_CALIBRATION_TERMS`) for each joint with an effort target
+          (``links`` only when all six are), of
+
+          .. math:: y_j - \tau_{rb,j} = f_{c,j} t_j + f_{v,j} \dot q_j + I_{r,j} \ddot q_j
+                    + o_j + \mu_j |\tau_{rb,j}| t_j + L_j \delta,
+                    \quad t_j = \tanh(\dot q_j / v_c)
+
+          with one :math:`v_c` for all joints, the candidate of
+          :data:`COULOMB_VELOCITY_CANDIDATES` with the smallest residual. Each joint's
+          rows are weighted by its residual's rms (two passes); columns are scaled to unit
+          norm and solved by SVD. The links' corrections :math:`\delta` are those of the
+          combinations the rows identify (pivoted QR of the link columns with the joint
+          terms projected out, :data:`LINK_PIVOT_TOL`), added to ``phi_links``; the
+          :math:`|\tau_{rb}|` of the load friction is the nominal links', refitted once
+          with the corrected ones. A unit's friction differs from its datasheet's by tens
+          of percent (the perturbed plant's 0.7-1.5x), and MuJoCo's soft Coulomb friction
+          has no single v_c; a real arm's links, gears and current sensors are not its
+          URDF's either.
         - Wrench (all six columns targets): the gripper's 10 inertial parameters (of the
           wrench physics only; the efforts' links keep the URDF's gripper) with six
           constant offsets (which are not kept: the GP's constant mean takes them), by
@@ -254,15 +316,20 @@ class RigidBodyPrior(ChainDynamics):
         Args:
             x: ``(N, D)`` training inputs (physical units, ``feature_set.inputs``).
             y: ``(N, T)`` training targets.
+            terms: the effort terms to fit (the others keep their values: the URDF's, or
+                zero for ``offset`` and ``load_friction``).
 
         Returns:
             what changed (also kept in :attr:`calibration`): per joint ``friction``,
-            ``damping``, ``rotor_inertia``, the chosen ``coulomb_velocity`` and the
+            ``damping``, ``rotor_inertia``, ``effort_offset``, ``load_friction``, the chosen
+            ``coulomb_velocity`` (``before`` and ``after``), ``terms``, the fitted
+            ``link_parameters`` (``link.<phi name>`` of :attr:`link_names`) with their
+            ``link_delta``, the training ``residual_rms`` per joint, and the
             ``phi_gripper``, each before and after.
 
         Raises:
-            ValueError: bad shapes, too few rows, or only some of the wrench columns among
-                the targets.
+            ValueError: bad shapes, too few rows, unknown terms, or only some of the wrench
+                columns among the targets.
         """
         from torch_payload.rigid_body.identification import identify
 
@@ -273,6 +340,8 @@ class RigidBodyPrior(ChainDynamics):
         if x.shape[0] != y.shape[0] or x.shape[0] < 20:
             raise ValueError(f"x, y: expected the same number of rows, at least 20, got "
                              f"{x.shape[0]} and {y.shape[0]}")
+        if unknown := sorted(set(terms) - set(CALIBRATION_TERMS)):
+            raise ValueError(f"terms: unknown {unknown}; expected some of {CALIBRATION_TERMS}")
         x = x.to(torch.float64)
         y = y.to(torch.float64)
         q, qd, qdd = x[:, self.q_index], x[:, self.qd_index], x[:, self.qdd_index]
@@ -281,32 +350,17 @@ class RigidBodyPrior(ChainDynamics):
         joints = [j for j, c in enumerate(EFFORT_COLUMNS) if c in targets]
         chain = self.chain_state(q, qd, qdd)
         if joints:
-            before = {"friction": self.friction.tolist(), "damping": self.damping.tolist(),
-                      "rotor_inertia": self.rotor_inertia.tolist(),
-                      "coulomb_velocity": float(self.coulomb_velocity)}
-            tau_rb = self.chain_torques(chain)
+            names = ("friction", "damping", "rotor_inertia", "effort_offset", "load_friction")
+            before = {k: getattr(self, k).tolist() for k in names}
+            before["coulomb_velocity"] = float(self.coulomb_velocity)
             ycols = torch.stack([y[:, targets.index(EFFORT_COLUMNS[j])] for j in joints], -1)
-            r = ycols - tau_rb[:, joints]
-            best: tuple[float, float, torch.Tensor] | None = None
-            for vc in COULOMB_VELOCITY_CANDIDATES:
-                coefs, sse = [], 0.0
-                for k, j in enumerate(joints):
-                    A = torch.stack((torch.tanh(qd[:, j] / vc), qd[:, j], qdd[:, j]), -1)
-                    c = torch.linalg.lstsq(A, r[:, k:k + 1]).solution[:, 0]
-                    sse += float(((A @ c - r[:, k]) ** 2).sum())
-                    coefs.append(c)
-                if best is None or sse < best[0]:
-                    best = (sse, vc, torch.stack(coefs))
-            assert best is not None
-            _, vc, C = best
-            for k, j in enumerate(joints):
-                self.friction[j], self.damping[j], self.rotor_inertia[j] = C[k]
-            self.coulomb_velocity.fill_(vc)
+            out.update(self._calibrate_efforts(chain, q, qd, qdd, ycols, joints, tuple(terms)))
             out["effort_joints"] = [j + 1 for j in joints]
+            out["terms"] = list(terms)
             out["before"] = before
-            out["after"] = {"friction": self.friction.tolist(), "damping": self.damping.tolist(),
-                            "rotor_inertia": self.rotor_inertia.tolist(),
-                            "coulomb_velocity": float(vc)}
+            after = {k: getattr(self, k).tolist() for k in names}
+            after["coulomb_velocity"] = float(self.coulomb_velocity)
+            out["after"] = after
         wcols = [c for c in WRENCH_COLUMNS if c in targets]
         if wcols and len(wcols) < len(WRENCH_COLUMNS):
             raise ValueError(f"calibrate: the gripper needs all six wrench columns as targets, "
@@ -322,6 +376,76 @@ class RigidBodyPrior(ChainDynamics):
         self.calibration = out
         return out
 
+    @property
+    def link_names(self) -> tuple[str, ...]:
+        """Names of :meth:`~torch_payload.kinematics.ChainDynamics.link_regressor`'s
+        columns: ``link<l>.<phi name>``, l = 1..n (the child link of joint l)."""
+        return tuple(f"link{j + 1}.{p}" for j in range(self.n_joints) for p in PHI_NAMES)
+
+    def _calibrate_efforts(self, chain: ChainState, q: torch.Tensor, qd: torch.Tensor,
+                           qdd: torch.Tensor,
+                           ycols: torch.Tensor, joints: list[int], terms: tuple[str, ...]
+                           ) -> dict[str, object]:
+        """The effort part of :meth:`calibrate`: sets the buffers, returns the link fit and
+        the training residual (``ycols: (N, len(joints))``)."""
+        n = self.n_joints
+        L = (self.link_regressor(q, qd, qdd) if "links" in terms and len(joints) == n
+             else None)  # (N, n, 10 n)
+        phi0 = self.phi_links.clone()
+        names = [name for term in terms for name in _TERM_BUFFERS.get(term, ())]
+        keep: list[int] | None = None
+        best: tuple[float, float, torch.Tensor, torch.Tensor] | None = None
+        for vc in COULOMB_VELOCITY_CANDIDATES:
+            shape = torch.tanh(qd / vc)
+            self.phi_links.copy_(phi0)
+            passes = 2 if L is not None and "load_friction" in terms else 1
+            for _ in range(passes):  # the load friction's |tau_rb| with the corrected links
+                tau_rb = self.chain_torques(chain)
+                cols = {"friction": shape, "damping": qd, "rotor_inertia": qdd,
+                        "effort_offset": torch.ones_like(qd),
+                        "load_friction": tau_rb.abs() * shape}
+                # the terms not fitted keep their values, on the measured side
+                fixed = tau_rb.clone()
+                for name, col in cols.items():
+                    if name not in names:
+                        fixed = fixed + getattr(self, name) * col
+                A = _joint_blocks([cols[nm][:, joints] for nm in names])  # (N, k, k p)
+                r = ycols - fixed[:, joints]
+                if L is not None:
+                    # the full correction from the URDF's links, on the identifiable columns
+                    r = r + (L @ (self.phi_links - phi0).reshape(-1))
+                    if keep is None:
+                        keep = _identifiable(A, L, LINK_PIVOT_TOL)
+                    A = torch.cat((A, L[..., keep]), -1)
+                sol, sse = _weighted_lstsq(A, r)
+                if L is not None:
+                    assert keep is not None
+                    delta = torch.zeros(10 * n, dtype=torch.float64)
+                    delta[keep] = sol[A.shape[-1] - len(keep):]
+                    self.phi_links.copy_(phi0 + delta.reshape(n, 10))
+            if best is None or sse < best[0]:
+                best = (sse, vc, sol, self.phi_links.clone())
+        assert best is not None
+        _, vc, sol, phi = best
+        self.phi_links.copy_(phi)
+        self.coulomb_velocity.fill_(vc)
+        k = len(joints)
+        for c, name in enumerate(names):
+            buf = getattr(self, name)
+            for i, j in enumerate(joints):
+                buf[j] = sol[c * k + i]
+        out: dict[str, object] = {}
+        if L is not None and keep is not None:
+            dphi = (phi - phi0).reshape(-1)
+            out["link_parameters"] = [self.link_names[i] for i in keep]
+            out["link_delta"] = [float(dphi[i]) for i in keep]
+        tau_rb = self.chain_torques(chain)
+        model = (tau_rb + self.rotor_inertia * qdd + self.damping * qd
+                 + (self.friction + self.load_friction * tau_rb.abs()) * torch.tanh(qd / vc)
+                 + self.effort_offset)
+        out["residual_rms"] = (ycols - model[:, joints]).square().mean(0).sqrt().tolist()
+        return out
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """The prior mean ``(*batch, T)`` (targets' units, float64) at ``x: (*batch, D)``."""
         check_shape("x", x, (self.feature_set.input_dim,))
@@ -334,3 +458,60 @@ class RigidBodyPrior(ChainDynamics):
         out = torch.cat((zeros if effort is None else effort, zeros if wrench is None else wrench),
                         -1)
         return out[:, self.target_index].reshape(*batch, self.feature_set.num_tasks)
+
+
+#: The buffers (per joint) each calibration term fits, in the design matrix's order.
+_TERM_BUFFERS: Final[dict[str, tuple[str, ...]]] = {
+    "friction": ("friction", "damping"), "rotor_inertia": ("rotor_inertia",),
+    "offset": ("effort_offset",), "load_friction": ("load_friction",),
+}
+
+
+def _joint_blocks(columns: list[torch.Tensor]) -> torch.Tensor:
+    """Per-joint columns ``(N, k)`` each as a block-diagonal design ``(N, k, k p)``: column
+    ``c k + i`` is term ``c`` of joint ``i``, non-zero in row ``i`` only."""
+    if not columns:
+        raise ValueError("terms: expected at least one effort term to fit, got none")
+    N, k = columns[0].shape
+    A = columns[0].new_zeros(N, k, k * len(columns))
+    idx = torch.arange(k)
+    for c, col in enumerate(columns):
+        A[:, idx, c * k + idx] = col
+    return A
+
+
+def _identifiable(A: torch.Tensor, L: torch.Tensor, tol: float) -> list[int]:
+    """Columns of ``L: (N, n, P)`` independent of ``A: (N, n, p)`` and of each other (pivoted
+    QR of the unit-norm link columns with ``A``'s span projected out), sorted."""
+    import scipy.linalg
+
+    a = A.reshape(-1, A.shape[-1])
+    a = a / a.norm(dim=0).clamp_min(1e-300)
+    lf = L.reshape(-1, L.shape[-1])
+    norms = lf.norm(dim=0)
+    live = torch.nonzero(norms > 1e-12 * norms.max().clamp_min(1e-300))[:, 0]
+    lf = lf[:, live] / norms[live]
+    Q, _ = torch.linalg.qr(a)
+    lf = lf - Q @ (Q.T @ lf)
+    _, R, piv = scipy.linalg.qr(lf.numpy(), mode="economic", pivoting=True)
+    d = abs(R.diagonal())
+    if d.size == 0 or d[0] <= 0:
+        return []
+    rank = int((d > tol * d[0]).sum())
+    return sorted(int(live[i]) for i in piv[:rank])
+
+
+def _weighted_lstsq(A: torch.Tensor, r: torch.Tensor) -> tuple[torch.Tensor, float]:
+    """Least squares of ``r: (N, k)`` on ``A: (N, k, p)``, each joint's rows weighted by its
+    residual's rms (two passes: the joints' efforts differ by 100x on a UR); columns scaled
+    to unit norm, SVD with a relative cut-off. Returns the solution ``(p,)`` and the
+    weighted residual sum of squares (what the v_c candidates are compared by)."""
+    w = torch.ones(r.shape[1], dtype=r.dtype)
+    for _ in range(2):
+        Aw = (A * w[None, :, None]).reshape(-1, A.shape[-1])
+        scale = Aw.norm(dim=0).clamp_min(1e-300)
+        sol = torch.linalg.lstsq(Aw / scale, (r * w).reshape(-1, 1), rcond=1e-10,
+                                 driver="gelsd").solution[:, 0] / scale
+        res = r - A @ sol
+        w = 1.0 / res.square().mean(0).sqrt().clamp_min(1e-12)
+    return sol, float((res * w).square().sum())

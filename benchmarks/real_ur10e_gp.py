@@ -1,0 +1,354 @@
+"""The learned effort route on a real UR10e: effort GPs, tested on runs they never saw, and
+the payload isolated through them.
+
+    .venv/bin/python benchmarks/real_ur10e_gp.py                 # ~10-15 min on 2 cores
+    .venv/bin/python benchmarks/real_ur10e_gp.py --import-only   # the data step alone
+    .venv/bin/python benchmarks/real_ur10e_gp.py --max-epochs 2  # a quick look
+
+Reads the recordings of ``../shared/reference/real_ur10e/`` (not part of the project; the
+script says so and exits 0 when they are absent). Steps:
+
+1. **Import** (``--import-only`` stops here): every payload-free run and the 2.805 kg pair,
+   through the command line as a user would (``import --format wide`` with ``header=none``,
+   ``--torque-constants controller``, ``--no-wrench``, ``urdf/ur10e.urdf`` from ``base`` to
+   ``tool0``) into ``data/real_ur10e/*.parquet`` (git-ignored); files already there are
+   kept (``--reimport`` redoes them).
+2. **Fit** ``configs/effort_ur10e_real.yaml`` through the Lightning CLI (``torch-payload
+   fit``) once per prior (``none``, ``rigid_body``, ``rigid_body_calibrated``), each in its
+   own temporary root; wall time of each fit.
+3. **Test on unseen runs**: the config's test files (whole runs left out by its file
+   split) and the pair's unloaded run (never in the config): RMSE and R^2 per joint of the
+   three GPs, of the URDF's physics alone and of the calibrated physics alone (the
+   calibrated GP's prior, fitted to the same training rows); the fraction of samples
+   inside each GP's 2-sigma band (predictive, with the likelihood's noise).
+4. **The payload through the learned model**: on the pair's loaded run, measured efforts
+   minus the calibrated GP's prediction of the robot alone are the payload's joint
+   torques; its mass and first moment (4 parameters; the inertia is not identifiable on
+   these runs) are regressed from them with the payload joint-torque regressor
+   (:meth:`~torch_payload.kinematics.ChainDynamics.payload_regressor`), both sides
+   low-passed at 10 Hz as ``identify`` does. The std is the least-squares std of the
+   filtered residuals (times the filter's variance inflation) with the controller's
+   gain uncertainty added as ``identify`` adds it (5 % per joint, acting on the isolated
+   torques: the GP learnt the robot in the same recorded units). Beside it the physics
+   route, ``identify --source effort`` with the unloaded run as calibration (as
+   ``benchmarks/real_ur10e.py``); and the same isolation on the unloaded run itself
+   (truth 0).
+5. **Replay**: the loaded run streamed through the calibrated GP one sample at a time
+   (its precomputed fast path, mean and variance), latency per sample. ``torch-payload
+   live`` cannot do this: it simulates new trajectories and needs a wrench model.
+
+Writes ``benchmarks/results/real_ur10e_gp.json`` and prints a markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import write_result
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = ROOT.parent / "shared" / "reference" / "real_ur10e"
+DATA = ROOT / "data" / "real_ur10e"
+CONFIG = ROOT / "configs" / "effort_ur10e_real.yaml"
+URDF = ROOT / "urdf" / "ur10e.urdf"
+MASS_KG = 2.805
+COLUMNS = ("header=none,t=1,q=2:3:4:5:6:7,qd=8:9:10:11:12:13,effort=14:15:16:17:18:19,"
+           "target_current=20:21:22:23:24:25,target_moment=26:27:28:29:30:31")
+ROBOT = ["--robot", str(URDF), "--base-frame", "base", "--sensor-frame", "tool0"]
+PRIORS = ("none", "rigid_body", "rigid_body_calibrated")
+LOADED, UNLOADED = "ur-20_01_31-load", "ur-20_01_31-unload"
+#: the controller's torque constants' relative std, as identify's (importers.gains)
+GAIN_STD = 0.05
+CUTOFF_HZ = 10.0
+
+
+def _cli(*argv: str) -> None:
+    from torch_payload.cli import main
+
+    code = main(list(argv))
+    if code != 0:
+        raise SystemExit(f"torch-payload {argv[0]} failed with status {code}")
+
+
+def import_all(reimport: bool) -> list[Path]:
+    """Import every CSV of the payload-free runs and the pair into :data:`DATA`."""
+    DATA.mkdir(parents=True, exist_ok=True)
+    out = []
+    for csv in sorted((SHARED / "unloaded").glob("*.csv")) + sorted(
+            (SHARED / "pair_2805g").glob("*.csv")):
+        dst = DATA / f"{csv.stem}.parquet"
+        if reimport or not dst.exists():
+            _cli("import", "--format", "wide", "--columns", COLUMNS, "--torque-constants",
+                 "controller", "--no-wrench", *ROBOT, "--input", str(csv), "--out", str(dst),
+                 "--quiet")
+        out.append(dst)
+    return out
+
+
+def fit(prior: str, root: Path, max_epochs: int | None) -> tuple[Path, float]:
+    """``torch-payload fit`` of the config with ``prior`` (a child process: one Lightning
+    run each, as a user runs it); returns the checkpoint and the wall time."""
+    exe = Path(sys.executable).parent / "torch-payload"
+    argv = [str(exe), "fit", "--config", str(CONFIG),
+            "--model.init_args.prior", prior, "--trainer.default_root_dir", str(root),
+            "--trainer.enable_progress_bar", "false"]
+    if max_epochs is not None:
+        argv += ["--trainer.max_epochs", str(max_epochs)]
+    t0 = time.perf_counter()
+    proc = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise SystemExit(f"fit {prior} failed ({proc.returncode}):\n{proc.stderr[-3000:]}")
+    return root / "lightning_logs" / "checkpoints" / "effort_ur10e_real" / "last.ckpt", wall
+
+
+def _test_files() -> tuple[list[Path], list[Path]]:
+    """The config's training and test files (its file split, its seed)."""
+    import yaml
+
+    from torch_payload.lightning import PayloadDataModule
+
+    cfg = yaml.safe_load(CONFIG.read_text())["data"]
+    cfg["paths"] = [str(ROOT / p) for p in cfg["paths"]]
+    cfg["robot"] = str(ROOT / cfg["robot"])
+    dm = PayloadDataModule(**cfg, features="effort")
+    dm.setup("fit")
+    test = sorted({s for s, _ in dm.split_trajectories("test")})
+    train = sorted({s for s, _ in dm.split_trajectories("train")})
+    return [dm.paths[i] for i in train], [dm.paths[i] for i in test]
+
+
+def _xy(paths: list[Path]) -> tuple[Any, Any, Any]:
+    import pandas as pd
+    import torch
+
+    from torch_payload.datasets import read_dataset
+    from torch_payload.models import resolve_features
+
+    fs = resolve_features("effort")
+    frame = pd.concat([read_dataset(p).frame for p in paths], ignore_index=True)
+    x = torch.from_numpy(frame[list(fs.inputs)].to_numpy("float64", copy=True))
+    y = torch.from_numpy(frame[list(fs.targets)].to_numpy("float64", copy=True))
+    return x, y, frame
+
+
+def _scores(pred: Any, y: Any) -> dict[str, list[float]]:
+    e = pred - y
+    rmse = e.square().mean(0).sqrt()
+    r2 = 1 - e.square().sum(0) / (y - y.mean(0)).square().sum(0)
+    return {"rmse_Nm": rmse.tolist(), "r2": r2.tolist()}
+
+
+def isolate(tau: Any, frame: Any, chain: Any) -> dict[str, Any]:
+    """Mass and first moment of a payload from its joint torques ``tau: (N, 6)``: the longest
+    trajectory of ``frame``, regressor and torques low-passed at :data:`CUTOFF_HZ`, each
+    joint weighted by its residual rms; std with the filter's inflation and the gains'."""
+    import numpy as np
+    import torch
+
+    from torch_payload.signal import filter_variance_inflation, lowpass
+
+    tid = frame["trajectory_id"].to_numpy()
+    longest = max(np.unique(tid), key=lambda k: int((tid == k).sum()))
+    rows = torch.from_numpy(np.flatnonzero(tid == longest))
+    sel = frame.iloc[rows.numpy()]
+    t = sel["t"].to_numpy()
+    rate = 1.0 / float(np.median(np.diff(t)))
+    cols = [[f"{g}_{j}" for j in range(1, 7)] for g in ("q", "qd", "qdd")]
+    q, qd, qdd = (torch.from_numpy(sel[c].to_numpy("float64", copy=True)) for c in cols)
+    Y = chain.payload_regressor(q, qd, qdd)[..., :4]  # (N, 6, 4): m, m c
+    Yf = lowpass(Y, rate, CUTOFF_HZ, axis=0)
+    yf = lowpass(tau[rows], rate, CUTOFF_HZ, axis=0)
+    # the first and last second carry the filter's edge effects
+    m = int(rate)
+    Yf, yf = Yf[m:-m], yf[m:-m]
+    w = torch.ones(6, dtype=torch.float64)
+    for _ in range(2):
+        A = (Yf * w[None, :, None]).reshape(-1, 4)
+        x = torch.linalg.lstsq(A, (yf * w).reshape(-1, 1)).solution[:, 0]
+        r = yf - Yf @ x
+        w = 1.0 / r.square().mean(0).sqrt().clamp_min(1e-12)
+    A = (Yf * w[None, :, None]).reshape(-1, 4)
+    s2 = float(((yf - Yf @ x) * w).square().sum()) / max(A.shape[0] - 4, 1)
+    infl = filter_variance_inflation(rate, CUTOFF_HZ, zero_phase=True)
+    AtA_inv = torch.linalg.inv(A.T @ A)
+    cov = AtA_inv * s2 * infl
+    # a drive-gain error d_j scales all of joint j's recorded effort; the GP learnt the robot
+    # alone in the same recorded units, so what it leaves in the payload's torques is d_j
+    # times their own joint-j column: its image in x (identify's sensitivity, on these rows)
+    sens = []
+    for j in range(6):
+        col = torch.zeros_like(yf)
+        col[:, j] = yf[:, j]
+        sens.append(AtA_inv @ (A.T @ (col * w).reshape(-1)))
+    S = torch.stack(sens, 1)
+    cov = cov + GAIN_STD ** 2 * S @ S.T
+    std = cov.diagonal().sqrt()
+    mass = float(x[0])
+    com = (x[1:] / x[0]).tolist() if abs(mass) > 1e-6 else [float("nan")] * 3
+    return {"mass_kg": mass, "mass_std": float(std[0]), "com_m": com,
+            "first_moment_kgm": x[1:].tolist(), "first_moment_std": std[1:].tolist(),
+            "rows": len(yf)}
+
+
+def replay(model: Any, x: Any) -> dict[str, Any]:
+    """Stream ``x: (N, 18)`` through the model's fast path one sample at a time."""
+    import numpy as np
+    import torch
+
+    fast = model.gp.fast(variance=True)
+    times = np.empty(len(x))
+    means = []
+    with torch.no_grad():
+        fast.predict(x[:1])  # warm
+        for i in range(len(x)):
+            t0 = time.perf_counter()
+            mean, _ = fast.predict(x[i:i + 1])
+            times[i] = time.perf_counter() - t0
+            means.append(mean)
+        batch, _ = fast.predict(x)
+    streamed = torch.cat(means)
+    return {"samples": len(x), "latency_ms_median": 1e3 * float(np.median(times)),
+            "latency_ms_p99": 1e3 * float(np.percentile(times, 99)),
+            "latency_ms_max": 1e3 * float(times.max()),
+            "streamed_equals_batch_Nm": float((streamed - batch).abs().max())}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--import-only", action="store_true")
+    parser.add_argument("--reimport", action="store_true")
+    parser.add_argument("--max-epochs", type=int, default=None,
+                        help="override the config's max_epochs (a quick look)")
+    args = parser.parse_args(argv)
+    if not SHARED.is_dir():
+        print(f"real_ur10e_gp: {SHARED} is absent; nothing measured (the real recordings are "
+              "not part of the project)")
+        return 0
+    t0 = time.perf_counter()
+    import_all(args.reimport)
+    import_s = time.perf_counter() - t0
+    if args.import_only:
+        print(f"imported into {DATA} ({import_s:.0f} s)")
+        return 0
+
+    import os
+
+    import torch
+
+    from torch_payload.lightning import EffortGP
+    from torch_payload.models import RigidBodyPrior, resolve_features
+    from torch_payload.usecases.identify import identify_payload
+
+    train_files, test_files = _test_files()
+    unseen = [*test_files, DATA / f"{UNLOADED}.parquet"]
+    x_te, y_te, _frame_te = _xy(unseen)
+    x_ld, y_ld, frame_ld = _xy([DATA / f"{LOADED}.parquet"])
+    x_ul, y_ul, frame_ul = _xy([DATA / f"{UNLOADED}.parquet"])
+    load = os.getloadavg()
+    models: dict[str, Any] = {}
+    fit_s: dict[str, float] = {}
+    with tempfile.TemporaryDirectory() as d:
+        for prior in PRIORS:
+            ckpt, fit_s[prior] = fit(prior, Path(d) / prior, args.max_epochs)
+            models[prior] = EffortGP.load_from_checkpoint(ckpt)
+            print(f"fit {prior}: {fit_s[prior]:.0f} s", flush=True)
+    fs = resolve_features("effort")
+    urdf_physics = RigidBodyPrior(fs, URDF, base_frame="base", sensor_frame="tool0")
+    cal = models["rigid_body_calibrated"]
+    assert cal.gp.prior is not None
+    rows: dict[str, Any] = {}
+    with torch.no_grad():
+        rows["URDF physics alone"] = _scores(urdf_physics(x_te), y_te)
+        rows["calibrated physics alone"] = _scores(cal.gp.prior(x_te), y_te)
+        for prior, model in models.items():
+            mean, var = model.predict(x_te)
+            sc = _scores(mean, y_te)
+            inside = ((mean - y_te).abs() <= 2 * var.sqrt()).to(torch.float64).mean(0)
+            sc["within_2sigma"] = inside.tolist()
+            rows[f"GP, prior {prior}"] = sc
+        iso = {}
+        for name, (x, y, frame) in {"loaded": (x_ld, y_ld, frame_ld),
+                                    "unloaded (truth 0)": (x_ul, y_ul, frame_ul)}.items():
+            tau = y - cal.predict(x)[0]
+            iso[f"GP calibrated, {name}"] = isolate(tau, frame, cal.gp.prior)
+            tau_phys = y - cal.gp.prior(x)
+            iso[f"calibrated physics, {name}"] = isolate(tau_phys, frame, cal.gp.prior)
+    t1 = time.perf_counter()
+    phys = identify_payload(DATA / f"{LOADED}.parquet", calibration=DATA / f"{UNLOADED}.parquet",
+                            source="effort", robot=URDF, base_frame="base",
+                            sensor_frame="tool0").to_dict()
+    iso["physics route (identify --source effort)"] = {
+        "mass_kg": phys["mass_kg"], "mass_std": phys["std"][0], "com_m": phys["com_m"],
+        "time_s": time.perf_counter() - t1}
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    rep = replay(cal, x_ld)
+    torch.set_num_threads(threads)
+    result = {
+        "train_files": [p.name for p in train_files], "test_files": [p.name for p in unseen],
+        "test_rows": len(x_te), "train_rows": int(models["none"].num_data),
+        "fit_s": fit_s, "import_s": import_s, "load_avg_at_fit": load,
+        "max_epochs": args.max_epochs, "scores": rows, "isolation": iso, "replay": rep,
+        "calibration": cal.gp.prior.calibration,
+    }
+    write_result("real_ur10e_gp", result)
+    print(table(result))
+    return 0
+
+
+def table(r: dict[str, Any]) -> str:
+    """The markdown of ``benchmarks/README.md``'s section."""
+    lines = [
+        "## A real UR10e: effort GPs on runs they never saw (`real_ur10e_gp.py`)",
+        "",
+        f"Trained on {len(r['train_files'])} payload-free runs ({r['train_rows']:,} rows, "
+        "`configs/effort_ur10e_real.yaml`, 256 inducing points, file split); tested on "
+        f"{len(r['test_files'])} other runs ({r['test_rows']:,} rows: "
+        f"{', '.join(r['test_files'])}). Efforts = currents x the controller's torque "
+        "constants. RMSE N m / R^2 per joint.",
+        "",
+        "| model | " + " | ".join(f"J{j}" for j in range(1, 7)) + " | mean R^2 | fit s |",
+        "|---|" + "---|" * 8,
+    ]
+    for name, s in r["scores"].items():
+        prior = name.removeprefix("GP, prior ")
+        fit_s = f"{r['fit_s'][prior]:.0f}" if prior in r["fit_s"] else "–"
+        cells = " | ".join(f"{a:.2f} / {b:.3f}" for a, b in zip(s["rmse_Nm"], s["r2"],
+                                                                 strict=True))
+        lines.append(f"| {name} | {cells} | {sum(s['r2']) / 6:.3f} | {fit_s} |")
+    lines += ["", "Fraction of unseen samples inside the GP's 2-sigma band (target 0.9-0.99):",
+              "", "| GP prior | " + " | ".join(f"J{j}" for j in range(1, 7)) + " |",
+              "|---|" + "---|" * 6]
+    for name, s in r["scores"].items():
+        if "within_2sigma" in s:
+            lines.append(f"| {name.removeprefix('GP, prior ')} | "
+                         + " | ".join(f"{v:.3f}" for v in s["within_2sigma"]) + " |")
+    lines += ["", "The 2.805 kg payload of the pair's loaded run (mass and first moment "
+              "from the isolated joint torques; std with 5 % per drive gain):", "",
+              "| route | mass kg | std kg | error | com mm |", "|---|---|---|---|---|"]
+    for name, v in r["isolation"].items():
+        truth = 0.0 if "truth 0" in name else MASS_KG
+        err = (f"{1000 * v['mass_kg']:+.0f} g" if truth == 0
+               else f"{100 * (v['mass_kg'] - truth) / truth:+.1f} %")
+        com = ", ".join(f"{1000 * c:.0f}" for c in v["com_m"]) if truth else "–"
+        lines.append(f"| {name} | {v['mass_kg']:.3f} | {v['mass_std']:.3f} | {err} | "
+                     f"{com} |")
+    rep = r["replay"]
+    lines += ["", f"Replay of the loaded run through the calibrated GP, one sample at a time "
+              f"(fast path, mean + variance, one thread): {rep['samples']} samples, median "
+              f"{rep['latency_ms_median']:.3f} ms, p99 {rep['latency_ms_p99']:.3f} ms; "
+              f"streamed = batch to {rep['streamed_equals_batch_Nm']:.1e} N m. Load average "
+              f"at the fits {r['load_avg_at_fit'][0]:.1f} (2 shared cores)."]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -51,7 +51,7 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import write_result
+from _common import update_readme, write_result
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "reference" / "real_ur10e"
@@ -301,6 +301,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     write_result("real_ur10e_gp", result)
     print(table(result))
+    update_readme("real_ur10e_gp", table(result))
     return 0
 
 
@@ -313,7 +314,9 @@ def table(r: dict[str, Any]) -> str:
         "`configs/effort_ur10e_real.yaml`, 256 inducing points, file split); tested on "
         f"{len(r['test_files'])} other runs ({r['test_rows']:,} rows: "
         f"{', '.join(r['test_files'])}). Efforts = currents x the controller's torque "
-        "constants. RMSE N m / R^2 per joint.",
+        "constants. RMSE N m / R^2 per joint. Trained "
+        + (f"**{r['max_epochs']} epochs only** (`--max-epochs`; the config's 30 were not run)"
+           if r.get("max_epochs") else "the config's epochs") + ".",
         "",
         "| model | " + " | ".join(f"J{j}" for j in range(1, 7)) + " | mean R^2 | fit s |",
         "|---|" + "---|" * 8,

@@ -88,13 +88,13 @@ def _halves(load: Path, unload: Path, tmp: Path) -> tuple[Path, Path, Path, Path
 def _identify(data: Path, cal: Path, **kw: Any) -> dict[str, Any]:
     from torch_payload.usecases.identify import identify_payload
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     r = identify_payload(data, calibration=cal, source="effort", robot=ROOT / "urdf" /
                          "ur10e.urdf", base_frame="base", sensor_frame="tool0", **kw)
     d = r.to_dict()
     return {"mass_kg": d["mass_kg"], "mass_std": d["std"][0], "com_m": d["com_m"],
             "calibrated": d["calibrated"], "notes": d["notes"],
-            "time_s": time.perf_counter() - t0}
+            "time_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
 
 
 def main() -> int:
@@ -152,7 +152,9 @@ def main() -> int:
         torch.set_num_threads(1)
         long_run = next(r for r in runs if "50sec" in r.stem)
         prev = next(r for r in runs if "40sec" in r.stem)
-        times = sorted(_identify(long_run, prev)["time_s"] for _ in range(3))
+        timed = [_identify(long_run, prev) for _ in range(3)]
+        times = sorted(t["time_s"] for t in timed)
+        cpu = sorted(t["cpu_s"] for t in timed)
         torch.set_num_threads(threads)
     for r in rows:
         r["error_pct"] = (100 * (r["mass_kg"] - r["truth_kg"]) / r["truth_kg"]
@@ -160,6 +162,7 @@ def main() -> int:
         r["z"] = (r["mass_kg"] - r["truth_kg"]) / r["mass_std"]
     write_result("real_ur10e", {"import_s": import_s, "rows": rows,
                                 "identify_50s_one_thread_s": times,
+                                "identify_50s_one_thread_cpu_s": cpu,
                                 "torque_constants": AUTHORS_GAINS})
     lines = [
         "## A real UR10e, joint currents only (`real_ur10e.py`)",
@@ -193,7 +196,9 @@ def main() -> int:
               f"{4 + len(runs)} recordings: {import_s:.1f} s. Each identify includes reading "
               "the files and the calibration (times on a shared 2-core machine). The whole "
               "identify of the 50 s run (5,000 samples at 100 Hz) against the 40 s one, one "
-              f"thread: median {times[1]:.2f} s, worst {times[2]:.2f} s of 3 (target 2 s)."]
+              f"thread: median {times[1]:.2f} s, worst {times[2]:.2f} s of 3 wall clock; CPU "
+              f"time of the process median {cpu[1]:.2f} s, worst {cpu[2]:.2f} s (what the other "
+              "load does not inflate; target 2 s)."]
     update_readme("real_ur10e", "\n".join(lines))
     print("\n".join(lines))
     print(json.dumps({"worst_abs_z": worst}))

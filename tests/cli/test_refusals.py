@@ -404,3 +404,129 @@ def test_exit_status_2_subprocess(argv: list[str], name: str, tmp_path: Path) ->
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and name in lines[0] and "Traceback" not in proc.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+# -- a calibration recording that holds a payload (its metadata says so) -------------------
+
+@pytest.mark.parametrize(("argv", "flag"), [
+    (["identify", "--data", "P", "--calibration", "P"], "--calibration"),
+    (["identify", "--source", "effort", "--data", "P", "--calibration", "P"], "--calibration"),
+    (["identify", "--source", "effort", "--data", "P", "--calibration", "G", "--reference",
+      "P", "--reference-mass", "1", "--reference-calibration", "P"], "--reference-calibration"),
+    (["identify-online", "--data", "P", "--calibration", "P"], "--calibration"),
+    (["identify-online", "--source", "effort", "--data", "P", "--calibration", "P"],
+     "--calibration"),
+    (["tare", "--data", "G", "--calibration", "P", "--out", "OUT"], "--calibration"),
+    (["tare", "--data", "P", "--calibration", "G", "--offsets-from", "P", "--out", "OUT"],
+     "--offsets-from"),
+    (["report", "--data", "P", "--calibration", "P", "--out", "OUT"], "--calibration")])
+def test_calibration_with_a_payload_is_refused(argv: list[str], flag: str,
+                                               rec: dict[str, Path], tmp_path: Path,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    names = {"P": str(rec["payload"]), "G": str(rec["gripper"]),
+             "OUT": str(tmp_path / ("o.html" if argv[0] == "report" else "o.parquet"))}
+    line = refused(capsys, [names.get(a, a) for a in argv], flag, "holds a payload",
+                   str(rec["payload"]))
+    assert "1 kg" in line  # the mass its metadata records
+    _nothing_written(tmp_path, set())
+
+
+def test_tare_offsets_from_another_robot(rec: dict[str, Path], tmp_path: Path,
+                                         capsys: pytest.CaptureFixture[str]) -> None:
+    import dataclasses
+
+    ds = read_dataset(rec["gripper"])
+    other = tmp_path / "other.parquet"
+    write_dataset(ds.frame, dataclasses.replace(ds.metadata, robot_hash="0" * 64), other)
+    refused(capsys, ["tare", "--data", rec["payload"], "--calibration", rec["gripper"],
+                     "--offsets-from", other, "--out", tmp_path / "o.parquet"],
+            "--offsets-from", "another robot")
+    _nothing_written(tmp_path, {"other.parquet"})
+
+
+# -- import: values beyond any sensor's range -------------------------------------------
+
+WIDE = "t=t,q=q_{j},qd=qd_{j},wrench=fx:fy:fz:tx:ty:tz"
+
+
+@pytest.mark.parametrize(("column", "value", "says"), [
+    ("fx", 1e30, "column 'fx' is 1e+30 N at line 7"),
+    ("q_2", 1e12, "q of joint 'shoulder_lift_joint' is 1e+12 rad at line 7"),
+    ("qd_6", -500.0, "qd of joint 'wrist_3_joint' is -500 rad/s at line 7"),
+    ("tz", 2e4, "column 'tz' is 20000 N m at line 7")])
+def test_import_beyond_sensor_range(column: str, value: float, says: str,
+                                    rec: dict[str, Path], tmp_path: Path,
+                                    capsys: pytest.CaptureFixture[str]) -> None:
+    frame = read_dataset(rec["gripper"]).frame
+    cols = ["t", *(f"q_{j}" for j in range(1, 7)), *(f"qd_{j}" for j in range(1, 7)),
+            "fx", "fy", "fz", "tx", "ty", "tz"]
+    table = frame[cols].copy()
+    table.loc[5, column] = value  # data row 5: line 7 (the header is line 1)
+    csv = tmp_path / "log.csv"
+    table.to_csv(csv, index=False)
+    line = refused(capsys, ["import", "--format", "wide", "--input", csv, "--columns", WIDE,
+                            "--no-effort", "--out", tmp_path / "o.parquet"], str(csv), says)
+    assert "no sensor reads" in line
+    _nothing_written(tmp_path, {"log.csv"})
+
+
+# -- --robot checked before any data is read, by every command that takes one ------------
+
+ROBOT_COMMANDS = {
+    "identify": ["identify", "--data", "G"],
+    "tare": ["tare", "--data", "G", "--calibration", "G", "--out", "OUT"],
+    "identify-online": ["identify-online", "--data", "G"],
+    "report": ["report", "--data", "G", "--out", "OUT"],
+    "import": ["import", "--format", "wide", "--input", "G", "--columns", WIDE, "--no-effort",
+               "--out", "OUT"],
+    "live": ["live", "--effort", "G", "--wrench", "G", "--out-dir", "OUT"]}
+
+
+@pytest.mark.parametrize("command", sorted(ROBOT_COMMANDS))
+@pytest.mark.parametrize(("urdf", "says"), [
+    ("garbage", "well-formed"), ("no_ft", "--sensor-frame 'ft_frame': not a link"),
+    ("prismatic", "prismatic")])
+def test_bad_urdf_refused_before_the_data(command: str, urdf: str, says: str,
+                                          rec: dict[str, Path], tmp_path: Path,
+                                          capsys: pytest.CaptureFixture[str],
+                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    import pandas as pd
+    import pyarrow.parquet as pq
+
+    def no_reading(*args: object, **kwargs: object) -> None:
+        raise AssertionError("a recording was read before the URDF was checked")
+
+    # every recording is opened through one of these (looked up at call time)
+    monkeypatch.setattr(pq, "ParquetFile", no_reading)
+    monkeypatch.setattr(pd, "read_csv", no_reading)
+    names = {"G": str(rec["gripper"]), "OUT": str(tmp_path / "out")}
+    argv = [names.get(a, a) for a in ROBOT_COMMANDS[command]]
+    refused(capsys, [*argv, "--robot", rec[urdf]], str(rec[urdf]), says)
+    _nothing_written(tmp_path, set())
+
+
+def test_bad_sensor_frame_with_the_shipped_urdf(rec: dict[str, Path],
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    refused(capsys, ["identify", "--data", rec["payload"], "--sensor-frame", "tool9"],
+            "--sensor-frame 'tool9'", "ur5.urdf", "its links")
+
+
+@pytest.mark.parametrize(("body", "says"), [
+    ('{"mass": 1, "com": [0, 0, 0], "inertia": [[1, 0.5, 0], [0, 1, 0], [0, 0, 1]]}',
+     "not symmetric"),
+    ('{"mass": 1, "com": [0, 0, 0], "inertia": [[1, 0, 0], [0, 1, 0], [0, 0, 3]]}',
+     "triangle inequality"),
+    ('{"mass": 1, "com": [0, 0, 5], "inertia": [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}',
+     "5 m from the TCP"),
+    ("box:mass=1,size=2x2x2", "farther than 1 m"),
+    ("box:mass=9,size=0.1x0.1x0.1", "rated payload")])
+def test_simulate_implausible_payload(body: str, says: str, tmp_path: Path,
+                                      capsys: pytest.CaptureFixture[str]) -> None:
+    spec = body
+    if body.startswith("{"):
+        (tmp_path / "p.json").write_text(body)
+        spec = str(tmp_path / "p.json")
+    refused(capsys, ["simulate", "--payload", spec, "--quiet", "--out", tmp_path / "o.parquet"],
+            "--payload", says)
+    assert not (tmp_path / "o.parquet").exists()
+    assert not (tmp_path / "o.parquet.partial").exists()

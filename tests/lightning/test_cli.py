@@ -179,9 +179,7 @@ def _main_exit(argv: list[str], monkeypatch: pytest.MonkeyPatch,
 
     monkeypatch.setattr(sys, "argv", ["torch-payload", *argv])
     capsys.readouterr()
-    with pytest.raises(SystemExit) as exc:
-        main(argv)
-    assert exc.value.code == 2
+    assert main(argv) == 2
     return capsys.readouterr().err
 
 
@@ -247,3 +245,108 @@ def test_no_warning_about_args_and_sys_argv(
         warnings.simplefilter("always")
         run_cli(argv)
     assert not [w for w in caught if "args parameter" in str(w.message)]
+
+
+# -- issue 18: every refusal under fit/validate/test/predict is one line, status 2 ----------
+
+def _one_line(err: str, command: str, *names: str) -> None:
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert "Traceback" not in err and "usage:" not in err
+    assert lines[0].startswith(f"torch-payload {command}: error: "), lines[0]
+    for name in names:
+        assert name in lines[0], lines[0]
+
+
+@pytest.fixture(scope="module")
+def bad_data(tiny_path: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """The tiny data damaged in the ways a user's files are."""
+    import dataclasses
+
+    import numpy as np
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from torch_payload.datasets import read_dataset, write_dataset
+
+    root = tmp_path_factory.mktemp("bad_data")
+    data = tiny_path.read_bytes()
+    out = {"truncated": root / "truncated.parquet", "csv": root / "csv.parquet",
+           "nan": root / "nan.parquet", "other_robot": root / "other_robot.parquet",
+           "one_trajectory": root / "one.parquet"}
+    out["truncated"].write_bytes(data[: len(data) // 2])
+    out["csv"].write_text("t,fx\n0,1\n")
+    table = pq.read_table(tiny_path)
+    fx = table.column("fx").to_numpy().copy()
+    fx[10] = np.nan
+    k = table.schema.get_field_index("fx")
+    pq.write_table(table.set_column(k, table.schema.field(k), pa.array(fx)), out["nan"])
+    ds = read_dataset(tiny_path)
+    write_dataset(ds.frame, dataclasses.replace(ds.metadata, robot_hash="0" * 64),
+                  out["other_robot"])
+    one = ds.select([ds.trajectory_ids()[0]])
+    write_dataset(one.frame, one.metadata, out["one_trajectory"])
+    return out
+
+
+@pytest.mark.parametrize(("kind", "says"), [
+    ("truncated", "not a Parquet file"), ("csv", "not a Parquet file"),
+    ("nan", "NaN/inf"), ("other_robot", "robot"), ("one_trajectory", "trajector")])
+def test_bad_data_files_are_one_line(kind: str, says: str, bad_data: dict[str, Path],
+                                     tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                     capsys: pytest.CaptureFixture[str]) -> None:
+    root = tmp_path / "run"
+    err = _main_exit(["fit", "--config", TINY, f"--data.paths=[{bad_data[kind]}]",
+                      f"--trainer.default_root_dir={root}"], monkeypatch, capsys)
+    _one_line(err, "fit", says)
+    if kind in ("truncated", "csv", "nan"):  # a file's own fault: named by its file
+        assert bad_data[kind].name in err
+    assert not root.exists()  # no log folder left by a refused run
+
+
+@pytest.mark.parametrize(("flag", "says"), [
+    ("--data.val_fraction=1.5", "val_fraction: expected 0 <= f < 1, got 1.5"),
+    ("--model.init_args.num_inducing=0", "num_inducing: expected an int >= 1, got 0"),
+    ("--trainer.max_epochs=x", "--trainer.max_epochs: expected int or None, got 'x'"),
+    ("--bogus=1", "unrecognized arguments: --bogus")])
+def test_bad_arguments_are_one_line(flag: str, says: str, tiny_path: Path, tmp_path: Path,
+                                    monkeypatch: pytest.MonkeyPatch,
+                                    capsys: pytest.CaptureFixture[str]) -> None:
+    root = tmp_path / "run"
+    err = _main_exit(["fit", *_args(tiny_path, root), flag], monkeypatch, capsys)
+    _one_line(err, "fit", says)
+    assert not root.exists()
+
+
+@pytest.mark.parametrize("kind", ["truncated", "foreign"])
+@pytest.mark.parametrize("command", ["test", "predict"])
+def test_damaged_or_foreign_checkpoint_is_one_line(
+        kind: str, command: str, checkpoints: dict[str, Path], tiny_path: Path,
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    import torch
+
+    ckpt = tmp_path / f"{kind}.ckpt"
+    if kind == "truncated":
+        data = checkpoints["effort"].read_bytes()
+        ckpt.write_bytes(data[: len(data) // 2])
+    else:
+        torch.save({"state_dict": {}, "epoch": 0}, ckpt)  # a Lightning-like file, not ours
+    root = tmp_path / "run"
+    err = _main_exit([command, *_args(tiny_path, root), f"--ckpt_path={ckpt}"], monkeypatch,
+                     capsys)
+    _one_line(err, command, str(ckpt))
+    assert not root.exists()
+
+
+def test_debug_shows_the_traceback_of_a_lightning_refusal(
+        tiny_path: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    from torch_payload.cli.main import main
+
+    argv = ["--debug", "fit", *_args(tiny_path, tmp_path / "run"), "--data.val_fraction=1.5"]
+    monkeypatch.setattr(sys, "argv", ["torch-payload", *argv])
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" in err
+    assert err.strip().splitlines()[-1].startswith("torch-payload fit: error: val_fraction")

@@ -143,3 +143,20 @@ def test_cli_simulate_writes_and_summarises(tmp_path: Path,
     line = capsys.readouterr().out
     assert "2 trajectories" in line and "rejected targets" in line and "real time" in line
     assert read_dataset(out).metadata.kind == "cartesian_oc"
+
+
+def test_mujoco_warnings_are_python_warnings_not_a_log_file(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """MuJoCo's default warning handler appends to MUJOCO_LOG.TXT in the working folder."""
+    import mujoco
+
+    monkeypatch.chdir(tmp_path)
+    model = mujoco.MjModel.from_xml_string(
+        '<mujoco><worldbody><body><joint/><geom size="1"/></body></worldbody></mujoco>')
+    data = mujoco.MjData(model)
+    data.qvel[:] = 1e20  # MuJoCo warns: the simulation is unstable
+    with pytest.warns(RuntimeWarning, match="MuJoCo: Nan, Inf or huge value"), \
+            generate_module._mujoco_warnings():
+        mujoco.mj_step(model, data)
+    assert list(tmp_path.iterdir()) == []
+    assert mujoco.get_mju_user_warning() is None  # the previous handler is back

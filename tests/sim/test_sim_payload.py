@@ -53,9 +53,31 @@ def test_malformed_specs_name_the_argument(spec: str, match: str) -> None:
     assert err.match(match)
 
 
-def test_json_body_must_be_physical(tmp_path: Path) -> None:
+@pytest.mark.parametrize(("com", "inertia", "match"), [
+    ([0, 0, 0], [[1, 0, 0], [0, 1, 0], [0, 0, 3]], r"triangle inequality .*3 > 1 \+ 1"),
+    ([0, 0, 0], [[1, 0.2, 0], [0, 1, 0], [0, 0, 1]], r"not symmetric \(J\[0\]\[1\] = 0.2"),
+    ([0, 0, 0], [[1, 0, 0], [0, -1, 0], [0, 0, 1]], "not positive definite"),
+    ([0, 0, 0], [[0, 0, 0], [0, 0, 0], [0, 0, 0]], "is zero"),
+    ([0, 0, 5.0], [[1, 0, 0], [0, 1, 0], [0, 0, 1]], r"centre of mass is 5 m .* farther than 1"),
+    ([0, float("nan"), 0], [[1, 0, 0], [0, 1, 0], [0, 0, 1]], "com must be finite"),
+    ([0, 0, 0], [[1, 0, 0], [0, 1, 0], [0, 0, "x"]], "expected numbers")])
+def test_json_body_must_be_physical(com: list[float], inertia: list[list[float]], match: str,
+                                    tmp_path: Path) -> None:
     f = tmp_path / "bad.json"
-    f.write_text(json.dumps({"mass": 1.0, "com": [0, 0, 0],
-                             "inertia": [[1, 0, 0], [0, 1, 0], [0, 0, 3]]}))
-    with pytest.raises(ValueError, match="physically consistent"):
+    f.write_text(json.dumps({"mass": 1.0, "com": com, "inertia": inertia}))
+    with pytest.raises(ValueError, match="--payload") as err:
         parse_payload(str(f))
+    assert err.match(match)
+
+
+@pytest.mark.parametrize(("spec", "reach"), [
+    ("box:mass=1,size=2x2x2", "1.73"),
+    ("box:mass=1,size=0.1x0.1x0.1,offset=0,0,5", "5.05"),
+    ("cylinder:mass=1,radius=0.05,length=0.1,offset=1,0,0", "1.05")])
+def test_a_body_out_of_any_grippers_reach_is_refused(spec: str, reach: str) -> None:
+    with pytest.raises(ValueError, match=f"farthest point is {reach} m from the TCP"):
+        parse_payload(spec)
+
+
+def test_a_body_within_reach_is_taken() -> None:
+    assert parse_payload("box:mass=1,size=0.3x0.3x0.3,offset=0,0,0.5").kind == "box"

@@ -22,6 +22,51 @@ def add_robot_arguments(p: argparse.ArgumentParser,
     p.add_argument("--sensor-frame", default=DEFAULT_SENSOR_FRAME)
 
 
+def check_robot_file(robot: str | os.PathLike[str] | None, base_frame: str,
+                     sensor_frame: str, flag: str = "--robot") -> None:
+    """Refuse, before any data is read, a URDF that the command cannot use: missing, not
+    URDF XML or with bad inertials (the reader's message), a ``--base-frame`` or
+    ``--sensor-frame`` that is not a link of it or not on one chain, or a chain between them
+    that is not six revolute (or continuous) joints.
+
+    ``robot`` ``None``: the shipped ``urdf/ur5.urdf`` (its frames are still checked).
+
+    Raises:
+        CommandError: naming the file (and the frame or joint) and what to do.
+    """
+    from torch_payload.description.paths import default_urdf_path
+    from torch_payload.description.urdf import read_urdf
+
+    check_input_file(robot, flag)
+    path = Path(robot) if robot is not None else default_urdf_path()
+    name = f"{flag} {os.fspath(robot)}" if robot is not None else f"the shipped {path.name}"
+    try:
+        model = read_urdf(path)
+    except (ValueError, OSError) as err:
+        text = " ".join(str(err).split()).removeprefix(f"urdf {path}: ")
+        raise CommandError(f"{name}: {text}; pass the URDF of the robot") from err
+    for arg, frame in (("--base-frame", base_frame), ("--sensor-frame", sensor_frame)):
+        if frame not in model.links:
+            links = ", ".join(model.links[:20]) + (" ..." if len(model.links) > 20 else "")
+            raise CommandError(f"{arg} {frame!r}: not a link of {path} ({name}); its links: "
+                               f"{links}")
+    try:
+        joints = model.path(base_frame, sensor_frame)
+    except ValueError:
+        raise CommandError(f"--sensor-frame {sensor_frame!r}: not below --base-frame "
+                           f"{base_frame!r} in {path}; pick frames on one chain from the "
+                           "root to the sensor") from None
+    movable = [j for j in joints if j.movable]
+    if bad := [j for j in movable if j.type not in ("revolute", "continuous")]:
+        raise CommandError(f"{name}: joint {bad[0].name!r} between {base_frame!r} and "
+                           f"{sensor_frame!r} is {bad[0].type}; the arm's joints must be "
+                           "revolute or continuous")
+    if len(movable) != 6:
+        raise CommandError(f"{name}: {len(movable)} movable joints between {base_frame!r} and "
+                           f"{sensor_frame!r} ({', '.join(j.name for j in movable)}), "
+                           "expected the arm's 6; check --base-frame and --sensor-frame")
+
+
 class CommandError(Exception):
     """A bad argument or input: printed as one line ``torch-payload COMMAND: error: ...``,
     exit status 2 (:func:`torch_payload.cli.main`)."""

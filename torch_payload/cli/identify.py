@@ -12,6 +12,7 @@ from torch_payload.cli._args import (
     add_robot_arguments,
     check_output_file,
     check_recording,
+    check_robot_file,
     non_negative_float,
     positive_float,
     refuse_cutoff_with_no_filter,
@@ -28,6 +29,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     from torch_payload.usecases.identify import format_table, identify_payload
 
     refuse_cutoff_with_no_filter(args)
+    check_robot_file(args.robot, args.base_frame, args.sensor_frame)
     for flag in ("data", "calibration", "reference", "reference_calibration"):
         check_recording(getattr(args, flag), "--" + flag.replace("_", "-"))
     cutoff = None if args.no_filter else args.cutoff
@@ -86,19 +88,28 @@ def _add_identify(sub: Any) -> None:
 
 def _cmd_tare(args: argparse.Namespace) -> int:
     from torch_payload.datasets import DatasetError, read_dataset, write_dataset
+    from torch_payload.description.paths import urdf_text
     from torch_payload.rigid_body.identification import IdentificationError
+    from torch_payload.usecases._inputs import check_gripper_only, check_robot
     from torch_payload.usecases.identify import identify_payload
     from torch_payload.usecases.tare import tare_at_rest
 
+    check_robot_file(args.robot, args.base_frame, args.sensor_frame)
     for flag in ("data", "calibration", "offsets_from"):
         check_recording(getattr(args, flag), "--" + flag.replace("_", "-"))
     check_output_file(args.out, "--out",
                       inputs=(args.data, args.calibration, args.offsets_from, args.robot))
     try:
-        phi = identify_payload(args.calibration, robot=args.robot, base_frame=args.base_frame,
-                               sensor_frame=args.sensor_frame).parameters
+        cal = read_dataset(args.calibration)
         ds = read_dataset(args.data)
         src = None if args.offsets_from is None else read_dataset(args.offsets_from)
+        # the gripper is identified from the calibration (and the offsets from
+        # --offsets-from): both of the gripper alone, both of this robot
+        check_gripper_only(calibration=cal, offsets_from=src)
+        if src is not None:
+            check_robot(src, urdf_text(args.robot), "--offsets-from")
+        phi = identify_payload(cal, robot=args.robot, base_frame=args.base_frame,
+                               sensor_frame=args.sensor_frame).parameters
         out = tare_at_rest(ds, phi, offsets_from=src, robot=args.robot,
                            base_frame=args.base_frame, sensor_frame=args.sensor_frame)
         write_dataset(out.frame, out.metadata, args.out)

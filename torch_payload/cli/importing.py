@@ -34,6 +34,7 @@ from torch_payload.cli._args import (
     add_robot_arguments,
     check_input_file,
     check_output_file,
+    check_robot_file,
     finite_float,
     non_negative_float,
     positive_float,
@@ -152,7 +153,7 @@ def run_import(args: argparse.Namespace) -> int:
         else:
             check_input_file(args.input, "--input")
         check_input_file(args.wrench, "--wrench")
-        check_input_file(args.robot, "--robot")
+        check_robot_file(args.robot, args.base_frame, args.sensor_frame)
         check_output_file(args.out, "--out", create_parents=True,
                           inputs=(args.input, args.wrench, args.robot))
         robot = Path(args.robot) if args.robot is not None else _default_robot()

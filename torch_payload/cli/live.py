@@ -10,6 +10,7 @@ from torch_payload.cli._args import (
     add_robot_arguments,
     check_input_file,
     check_output_dir,
+    check_robot_file,
     non_negative_int,
     payload_spec,
     positive_int,
@@ -24,7 +25,7 @@ def _cmd_live(args: argparse.Namespace) -> int:
 
     check_input_file(args.effort, "--effort")
     check_input_file(args.wrench, "--wrench")
-    check_input_file(args.robot, "--robot")
+    check_robot_file(args.robot, args.base_frame, args.sensor_frame)
     check_output_dir(args.out_dir, "--out-dir")
     try:
         result = run_live(args.effort, args.wrench, dataset=args.dataset,

@@ -12,19 +12,23 @@
         --torque-constants k1,...,k6 --out data/p.parquet
     torch-payload fit --config configs/effort_cartesian.yaml     # LightningCLI
     torch-payload test --config configs/serial_cartesian.yaml --ckpt_path ...
-    torch-payload export --effort-ckpt E.ckpt --wrench-ckpt W.ckpt --out predictor.pt
+    torch-payload export --effort-ckpt E.ckpt --wrench-ckpt W.ckpt --out predictor.pt \\
+        [--rank 64|full]
 
 Exit status: 0 done; 2 refused (a bad argument or input, one line ``torch-payload
 COMMAND: error: ...`` naming it, checked before any work where it can be); 1 an unexpected
 error (a bug: one line, the traceback with ``--debug`` or ``TORCH_PAYLOAD_DEBUG=1``); 130
-interrupted (Ctrl-C); 141 the reader of the output went away (``| head``), quietly.
+interrupted (Ctrl-C); 143 terminated (SIGTERM; cleaned up as after Ctrl-C); 141 the reader of
+the output went away (``| head``), quietly.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
+import threading
 import traceback
 from collections.abc import Callable, Sequence
 from typing import Any, NoReturn
@@ -42,10 +46,32 @@ SUBCOMMANDS: tuple[Callable[[Any], None], ...] = (
     importing.add_import_parser, online.add_parsers, export.add_parser)
 
 
-def _run_lightning(argv: Sequence[str]) -> int:
-    from torch_payload.lightning.cli import run_cli
+def _run_lightning(argv: Sequence[str], debug: bool) -> int:
+    """``fit``/``validate``/``test``/``predict``: LightningCLI, under the same promise (its
+    refusals and argument errors are one line with status 2, printed by ``run_cli``)."""
+    command = f"torch-payload {argv[0]}"
+    if "--debug" in argv:  # ours, not LightningCLI's
+        argv = [a for a in argv if a != "--debug"]
+        debug = True
+    try:
+        from torch_payload.lightning.cli import run_cli
 
-    run_cli(list(argv))  # LightningCLI exits by itself (status 2) on bad arguments
+        run_cli(list(argv), exit_on_refusal=True, debug=debug)
+        sys.stdout.flush()
+    except SystemExit as exit_:
+        return exit_.code if isinstance(exit_.code, int) else (0 if exit_.code is None else 2)
+    except BrokenPipeError:
+        _quiet_stdout()
+        return 141
+    except KeyboardInterrupt:
+        return 130
+    except Exception as err:
+        if debug:
+            traceback.print_exc()
+        print(f"{command}: internal error ({type(err).__name__}: {_message(err)}); this is a "
+              f"bug: please report it with the traceback that --debug (or {DEBUG_ENV}=1) "
+              "shows", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -115,12 +141,38 @@ def _quiet_stdout() -> None:
         pass
 
 
+class Terminated(BaseException):
+    """SIGTERM, raised where the process is (a ``BaseException``, as ``KeyboardInterrupt``
+    is, so that every ``finally`` and temporary-file clean-up runs)."""
+
+
+def _terminate(signum: int, frame: Any) -> None:
+    raise Terminated
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """The ``torch-payload`` entry point; returns the exit status (see the module text)."""
+    """The ``torch-payload`` entry point; returns the exit status (see the module text).
+
+    SIGTERM stops a command as Ctrl-C does (nothing half-written), with exit status 143.
+    """
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        return _main(argv)
+    except Terminated:
+        return 143
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _main(argv: Sequence[str] | None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv and argv[0] in LIGHTNING_COMMANDS:
-        return _run_lightning(argv)
     debug = os.environ.get(DEBUG_ENV, "").strip() not in ("", "0")
+    lead = 1 if argv[:1] == ["--debug"] else 0
+    if len(argv) > lead and argv[lead] in LIGHTNING_COMMANDS:
+        return _run_lightning(argv[lead:], debug or bool(lead))
     command = "torch-payload"
     args: argparse.Namespace | None = None
     try:
@@ -140,11 +192,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:
         _quiet_stdout()
         return 141
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, Terminated) as stop:
         hint = getattr(args, "interrupt_hint", None)
         if hint:
             print(f"{command}: interrupted; {hint}", file=sys.stderr)
-        return 130
+        return 143 if isinstance(stop, Terminated) else 130
     except REFUSALS as err:
         if debug:
             traceback.print_exc()

@@ -1,7 +1,7 @@
 """The ``identify-online`` and ``report`` sub-commands of ``torch-payload``.
 
     torch-payload identify-online --data data/payload.parquet \\
-        --calibration data/gripper.parquet [--method rtls] [--memory 10] [--json]
+        --calibration data/gripper.parquet [--method rtls] [--memory 10] [--per-sample] [--json]
     torch-payload report --data data/payload.parquet --calibration data/gripper.parquet \\
         --out report.html
 
@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from pathlib import Path
 from typing import Any
 
 from torch_payload.cli._args import (
@@ -24,6 +23,7 @@ from torch_payload.cli._args import (
     add_robot_arguments,
     check_output_file,
     check_recording,
+    check_robot_file,
     non_negative_float,
     non_negative_int,
     positive_float,
@@ -56,6 +56,7 @@ def run_identify_online(args: argparse.Namespace) -> int:
     cutoff = None if args.no_filter else args.cutoff
     try:
         refuse_cutoff_with_no_filter(args)
+        check_robot_file(args.robot, args.base_frame, args.sensor_frame)
         for path in args.data:
             check_recording(path, "--data")
         check_recording(args.calibration, "--calibration")
@@ -64,7 +65,7 @@ def run_identify_online(args: argparse.Namespace) -> int:
             source=args.source, method=args.method,
             memory_s=math.inf if args.memory <= 0 else args.memory, detect=not args.no_detect,
             robot=args.robot, base_frame=args.base_frame, sensor_frame=args.sensor_frame,
-            cutoff_hz=cutoff, filtering=args.filtering)
+            cutoff_hz=cutoff, filtering=args.filtering, per_sample=args.per_sample)
     except _errors() as err:
         return _fail("identify-online", err)
     if args.json:
@@ -80,9 +81,8 @@ def run_report(args: argparse.Namespace) -> int:
     """``report``: write the HTML report of a recording."""
     from torch_payload.usecases.report import write_report
 
-    tmp = Path(args.out).with_name(Path(args.out).name + ".tmp")
-    fresh = not tmp.exists()
     try:
+        check_robot_file(args.robot, args.base_frame, args.sensor_frame)
         check_recording(args.data, "--data")
         check_recording(args.calibration, "--calibration")
         check_output_file(args.out, "--out", create_parents=True, example="report.html",
@@ -92,10 +92,7 @@ def run_report(args: argparse.Namespace) -> int:
                            base_frame=args.base_frame, sensor_frame=args.sensor_frame)
     except _errors() as err:
         return _fail("report", err)
-    finally:  # an interrupted or failed write leaves no half report
-        if fresh and tmp.is_file():
-            tmp.unlink()
-    print(f"wrote {out}")
+    print(f"wrote {out}")  # written atomically: an interrupted run leaves no half report
     return 0
 
 
@@ -128,6 +125,10 @@ def add_parsers(subparsers: Any) -> None:
     p.add_argument("--filtering", default="regressor", choices=("regressor", "signals"),
                    help="regressor (default): causal parallel filtering of the rows and the "
                         "measurements; signals: low-pass the signals first (the older way)")
+    p.add_argument("--per-sample", action="store_true",
+                   help="drive each sample through the whole online step (physics, rows, "
+                        "filter, update) as a controller would, and time that step; the "
+                        "same numbers to rounding, slower")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--every", type=non_negative_float, default=1.0,
                    help="print the running estimate every this many seconds (default 1; "

@@ -3,8 +3,7 @@
 from __future__ import annotations
 
 import argparse
-import shutil
-from pathlib import Path
+import sys
 from typing import Any
 
 from torch_payload.cli._args import (
@@ -68,6 +67,10 @@ def _check_payload(spec: str) -> None:
                            else f"--payload {spec}: {text}") from err
 
 
+def _note(text: str) -> None:
+    print(f"torch-payload simulate: note: {text}", file=sys.stderr)
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from torch_payload.sim import GenerationConfig, generate_dataset
 
@@ -87,15 +90,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     except ValueError as err:
         raise CommandError(str(err)) from err
     _check_robot(args.robot)
-    partial = Path(args.out + ".partial")
-    fresh = not partial.exists()
-    try:
-        summary = generate_dataset(cfg, args.out, progress=not args.quiet)
-    except BaseException:
-        # a run that failed before its first trajectory leaves no empty resume folder
-        if fresh and partial.is_dir() and not any(partial.glob("traj_*.parquet")):
-            shutil.rmtree(partial, ignore_errors=True)
-        raise
+    summary = generate_dataset(cfg, args.out, progress=not args.quiet, note=_note)
     print(summary.line())
     return 0
 

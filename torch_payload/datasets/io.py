@@ -11,9 +11,11 @@ only its own version in ``created_by``).
 from __future__ import annotations
 
 import dataclasses
+import errno
 import os
+import re
 import secrets
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, Final
 
@@ -23,7 +25,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import torch
 
-from torch_payload.datasets.errors import DatasetError
+from torch_payload.datasets.errors import DatasetError, DatasetWriteError
 from torch_payload.datasets.metadata import DatasetMetadata
 from torch_payload.datasets.schema import (
     ALL_COLUMNS,
@@ -41,6 +43,8 @@ __all__ = [
     "Dataset",
     "concat_datasets",
     "read_dataset",
+    "remove_stale_temporaries",
+    "write_atomically",
     "write_dataset",
 ]
 
@@ -346,11 +350,15 @@ def write_dataset(
 
     The file is first written to ``.{name}.tmp-<pid>-<token>`` in the same directory,
     fsync'ed and renamed onto ``path`` (``os.replace``), so a reader sees either the old
-    file or the whole new one. On any error the temporary file is removed and an existing
-    ``path`` is untouched. Identical ``frame`` values and ``metadata`` give identical bytes.
+    file or the whole new one. On any error (Ctrl-C included) the temporary file is removed
+    and an existing ``path`` is untouched; after a durable write the temporary files that
+    killed writers of ``path`` left are removed (:func:`remove_stale_temporaries`).
+    Identical ``frame`` values and ``metadata`` give identical bytes.
 
     Raises:
         DatasetError: for a frame or target that is refused, naming the column or path.
+        DatasetWriteError: an ``OSError`` (full disk, no permission) naming ``path`` and
+            what to do.
     """
     if not isinstance(metadata, DatasetMetadata):
         raise DatasetError(f"metadata: expected a DatasetMetadata, got {type(metadata).__name__}")
@@ -367,25 +375,117 @@ def write_dataset(
     _check_frame(clean, "frame")
     table = _to_table(clean, metadata)
 
-    tmp = target.with_name(f".{target.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}")
-    # O_EXCL: never clobber another writer's temp file; mode 0o666 lets the umask decide.
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o666)
+    def write(file: Any) -> None:
+        _write_parquet(table, file) if compress else _write_parquet(table, file, "none")
+
+    return write_atomically(target, write, durable=durable)
+
+
+def write_atomically(path: str | os.PathLike[str], write: Callable[[Any], None], *,
+                     durable: bool = True) -> Path:
+    """Write a file through a temporary name and a rename: a reader (and a crash) sees the
+    old file or the whole new one, never a part.
+
+    Args:
+        path: the target; its folder must exist.
+        write: called with the open binary temporary file, writes the content.
+        durable: fsync the file and its folder (see :func:`write_dataset`).
+
+    The temporary file is ``.NAME.tmp-<pid>-<token>`` beside ``path``; it is removed on any
+    error (Ctrl-C included). After a durable write the temporaries that killed writers of
+    ``path`` left are removed (:func:`remove_stale_temporaries`).
+
+    Raises:
+        DatasetWriteError: the file system refused (full disk, no permission), naming
+            ``path`` and what to do; nothing was written.
+    """
+    target = Path(path)
+    tmp = target.with_name(f".{target.name}{_TEMP_MARK}{os.getpid()}-{secrets.token_hex(4)}")
     try:
-        with os.fdopen(fd, "wb") as file:
-            if compress:
-                _write_parquet(table, file)
-            else:
-                _write_parquet(table, file, "none")
-            file.flush()
-            if durable:
-                os.fsync(file.fileno())
-        os.replace(tmp, target)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
+        # O_EXCL: never clobber another writer's temp file; mode 0o666 lets the umask decide.
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0),
+                     0o666)
+        try:
+            with os.fdopen(fd, "wb") as file:
+                write(file)
+                file.flush()
+                if durable:
+                    os.fsync(file.fileno())
+            os.replace(tmp, target)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+        if durable:
+            _fsync_dir(target.parent)
+    except DatasetWriteError:
         raise
+    except OSError as exc:
+        raise _write_error(exc, target) from exc
     if durable:
-        _fsync_dir(target.parent)
+        remove_stale_temporaries(target)
     return target
+
+
+#: The temporary file of a write of ``NAME``: ``.NAME.tmp-<pid>-<token>``.
+_TEMP_MARK: Final = ".tmp-"
+
+_WRITE_HINTS: Final = {
+    errno.ENOSPC: "free some space on that disk (or write elsewhere) and rerun",
+    errno.EDQUOT: "free some of your quota (or write elsewhere) and rerun",
+    errno.EACCES: "the folder is not writable: choose another path or fix its permissions",
+    errno.EPERM: "the folder is not writable: choose another path or fix its permissions",
+    errno.EROFS: "the file system is read-only: write elsewhere",
+}
+
+
+def _write_error(exc: OSError, target: Path) -> DatasetWriteError:
+    """``exc`` (from writing ``target``'s temporary file) as one line about ``target``."""
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    hint = _WRITE_HINTS.get(exc.errno or -1, "nothing was written; fix that and rerun")
+    return DatasetWriteError(exc.errno or 0, f"cannot write it: {reason}; {hint}", str(target))
+
+
+def _running(pid: int) -> bool:
+    """Whether process ``pid`` exists (``True`` when that cannot be told)."""
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # another user's process, or no signals here: keep its file
+        return True
+    return True
+
+
+def remove_stale_temporaries(path: str | os.PathLike[str]) -> list[Path]:
+    """Remove the temporary files that killed writers of ``path`` left beside it.
+
+    A write of ``NAME`` goes through ``.NAME.tmp-<pid>-<token>`` (see
+    :func:`write_dataset`); a process killed with SIGKILL (or a power cut) leaves it
+    behind. Those of processes that no longer run are removed; a running writer's file is
+    left alone. Called after every durable :func:`write_dataset`.
+
+    Returns:
+        the files removed.
+    """
+    target = Path(path)
+    pattern = re.compile(re.escape(f".{target.name}{_TEMP_MARK}") + r"(\d+)-[0-9a-f]+")
+    removed: list[Path] = []
+    try:
+        entries = list(os.scandir(target.parent))
+    except OSError:
+        return removed
+    for entry in entries:
+        match = pattern.fullmatch(entry.name)
+        if match is None or _running(int(match.group(1))):
+            continue
+        try:
+            os.unlink(entry.path)
+        except OSError:
+            continue
+        removed.append(Path(entry.path))
+    return removed
 
 
 def _fsync_dir(directory: Path) -> None:

@@ -38,6 +38,11 @@ config is refused: fit each model with its own config first. ``predict`` writes
 :class:`~torch_payload.lightning.PredictionWriter` is added when the config has none).
 Refusals (:class:`~torch_payload.lightning.RefusalError`) end the command line with one
 line on stderr and status 2, as bad arguments do; from Python, :func:`run_cli` raises them.
+On the command line the same holds for every bad input found while the run is set up or
+runs (a truncated or foreign data file, NaN in it, ``--data.val_fraction 1.5``,
+``--model.init_args.num_inducing 0``: a ``ValueError`` or ``OSError``, named by its own
+message) and for LightningCLI's own argument errors (one line, not the usage block);
+``TORCH_PAYLOAD_DEBUG=1`` (or ``torch-payload --debug fit ...``) adds the traceback.
 
 The robot: ``--robot PATH.urdf``, ``--base-frame LINK`` and ``--sensor-frame LINK`` (spelt
 as in ``identify`` and ``live``; defaults the shipped ``urdf/ur5.urdf``, ``base``,
@@ -50,10 +55,17 @@ it, and a GP's physics prior is built from it (:mod:`torch_payload.lightning.mod
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import inspect
+import logging
+import os
+import re
+import shutil
 import sys
+import traceback
 import warnings
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, Final
 
@@ -90,6 +102,35 @@ ROBOT_FLAGS: Final[dict[str, str]] = {
     "sensor_frame": f"the F/T measurement frame's link (default: {DEFAULT_SENSOR_FRAME});"
                     " = --data.sensor_frame",
 }
+
+
+class OneLineParser(LightningArgumentParser):
+    """LightningCLI's parser, whose errors exit with one line ``PROG: error: ...`` (status
+    2) instead of the usage block; with ``exit_on_error=False`` it raises as before."""
+
+    def error(self, message: str, ex: Exception | None = None) -> Any:
+        from jsonargparse._common import debug_mode_active  # jsonargparse's own switch
+
+        if not self.exit_on_error or debug_mode_active():
+            return super().error(message, ex)
+        parser = getattr(ex, "subcommand_parser", None) or self
+        prog = str(parser.prog).replace(" [options]", "")
+        sys.stderr.write(f"{prog}: error: {_one_line(message)}; see {prog} --help\n")
+        raise SystemExit(2)
+
+
+def _one_line(message: str) -> str:
+    """jsonargparse's multi-line messages as one line: ``KEY: expected TYPES, got VALUE``
+    for a value of the wrong type, else the first ``- key: reason`` item where there is one
+    (the reason a value was refused), else the message joined."""
+    key = re.search(r'Parser key "([^"]+)"', message)
+    given = re.search(r"^\s*Given value: (.*)$", message, flags=re.MULTILINE)
+    expected = re.findall(r"Expected a <class '(\w+)'>", message)
+    if key and given and expected:
+        kinds = " or ".join(dict.fromkeys("None" if k == "NoneType" else k for k in expected))
+        return f"--{key.group(1)}: expected {kinds}, got {given.group(1).strip()!r}"
+    items = re.findall(r"^\s*- (\w[\w.]*: .+)$", message, flags=re.MULTILINE)
+    return " ".join((items[0] if items else message).split())
 
 
 class PayloadCLI(LightningCLI):
@@ -156,6 +197,19 @@ class PayloadCLI(LightningCLI):
             sys.stderr.write("Parsing of ckpt_path hyperparameters failed!\n")
             raise
 
+    def _run_subcommand(self, subcommand: str) -> None:
+        # A run refused while it sets up (a damaged data file, NaN in it) leaves no log
+        # folder behind: Lightning creates each logger's version folder (and its events
+        # file) before the data module reads anything.
+        fresh = [_missing_dirs(Path(d)) for lg in self.trainer.loggers
+                 if (d := getattr(lg, "log_dir", None))]
+        try:
+            super()._run_subcommand(subcommand)
+        except (ValueError, OSError):
+            for chain in fresh:
+                _remove_new(chain)
+            raise
+
     def instantiate_trainer(self, **kwargs: Any) -> pl.Trainer:
         trainer = super().instantiate_trainer(**kwargs)
         callbacks: list[pl.Callback] = trainer.callbacks  # type: ignore[attr-defined]
@@ -164,6 +218,25 @@ class PayloadCLI(LightningCLI):
         ):
             callbacks.append(PredictionWriter())
         return trainer
+
+
+def _missing_dirs(path: Path) -> list[Path]:
+    """``path`` and its ancestors that do not exist yet, deepest first."""
+    chain: list[Path] = []
+    while not path.exists() and path != path.parent:
+        chain.append(path)
+        path = path.parent
+    return chain
+
+
+def _remove_new(chain: list[Path]) -> None:
+    """Remove what a refused run created: the deepest folder of ``chain`` whole (nothing
+    but this run wrote into it), then its new parents where they are empty."""
+    if chain and chain[0].is_dir():
+        shutil.rmtree(chain[0], ignore_errors=True)
+    for folder in chain[1:]:
+        with contextlib.suppress(OSError):
+            folder.rmdir()
 
 
 def _model_class(config: Any) -> type | None:
@@ -251,7 +324,8 @@ _ARGS_WARNING: Final = "LightningCLI's args parameter is intended to run from wi
 
 
 def run_cli(
-    args: ArgsType = None, *, run: bool = True, exit_on_refusal: bool | None = None
+    args: ArgsType = None, *, run: bool = True, exit_on_refusal: bool | None = None,
+    debug: bool | None = None,
 ) -> PayloadCLI:
     """Build (and by default run) the CLI.
 
@@ -264,7 +338,11 @@ def run_cli(
             serial config given to ``fit``...), print ``torch-payload <command>: error:
             <message>`` on stderr and exit with status 2 (``True``), or raise it
             (``False``). Default: exit when ``args`` is this process's own command line
-            (``None`` or ``sys.argv[1:]``: ``torch-payload fit ...``), else raise.
+            (``None`` or ``sys.argv[1:]``: ``torch-payload fit ...``), else raise. When
+            exiting, any ``ValueError`` or ``OSError`` of the run (bad data, a bad argument
+            value) is a refusal too, printed with the message of its first cause.
+        debug: with an exit, print the traceback first (default: ``TORCH_PAYLOAD_DEBUG``
+            set to anything but 0).
 
     Returns:
         the CLI object (``.trainer``, ``.model``, ``.datamodule``).
@@ -279,7 +357,7 @@ def run_cli(
         if "load_from_checkpoint_support" in inspect.signature(LightningCLI.__init__).parameters
         else {})
     try:
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), _quiet_info(exit_on_refusal):
             warnings.filterwarnings("ignore", message=_ARGS_WARNING)
             return PayloadCLI(
                 model_class=None,
@@ -287,27 +365,78 @@ def run_cli(
                 subclass_mode_model=True,
                 args=args,
                 run=run,
+                parser_class=OneLineParser,
                 save_config_kwargs={"overwrite": True},
                 auto_configure_optimizers=False,
                 **no_instantiator,
             )
-    except ValueError as raised:
+    except (ValueError, OSError) as raised:
         # jsonargparse wraps what a class raises while it is instantiated (a SerialModule
         # whose checkpoint is missing) in a ValueError of its own, the original as cause.
         err = _refusal_in(raised)
-        if err is None:
-            raise
         if not exit_on_refusal:
-            if err is raised:
+            if err is None or err is raised:
                 raise
             raise err from raised
+        if debug is None:
+            debug = os.environ.get("TORCH_PAYLOAD_DEBUG", "").strip() not in ("", "0")
+        if debug:
+            traceback.print_exc()
         given = sys.argv[1:] if args is None else args
         words = list(given) if isinstance(given, list | tuple) else []
         command = next((a for a in words if a in ("fit", "validate", "test", "predict")), None)
         prog = f"torch-payload {command}" if command else "torch-payload"
-        message = " ".join(str(err).split())  # one line, whatever the message holds
-        print(f"{prog}: error: {message}", file=sys.stderr)
+        print(f"{prog}: error: {_message(err or _first_cause(raised))}", file=sys.stderr)
         raise SystemExit(2) from None
+
+
+@contextlib.contextmanager
+def _quiet_info(quiet: bool) -> Iterator[None]:
+    """On the command line, Lightning's INFO lines ("Seed set to 0", "GPU available: ...",
+    tips) are left out: on stderr, they would come before a refusal's one line. Its
+    warnings and errors still show."""
+    loggers = [logging.getLogger(name) for name in ("lightning.pytorch", "lightning.fabric")]
+    before = [lg.level for lg in loggers]
+    if quiet:
+        for lg in loggers:
+            lg.setLevel(max(lg.getEffectiveLevel(), logging.WARNING))
+    try:
+        yield
+    finally:
+        for lg, level in zip(loggers, before, strict=True):
+            lg.setLevel(level)
+
+
+def _first_cause(err: BaseException) -> BaseException:
+    """What the code that refused said: the outermost error in ``err``'s chain of causes
+    that jsonargparse did not raise (it wraps what a class raises while it is
+    instantiated in a ``ValueError`` of its own)."""
+    seen: set[int] = set()
+    cause: BaseException | None = err
+    while cause is not None and id(cause) not in seen:
+        if not _raised_by(cause, "jsonargparse"):
+            return cause
+        seen.add(id(cause))
+        cause = cause.__cause__
+    return err
+
+
+def _raised_by(err: BaseException, package: str) -> bool:
+    tb = err.__traceback__
+    if tb is None:
+        return False
+    while tb.tb_next is not None:
+        tb = tb.tb_next
+    return f"{os.sep}{package}{os.sep}" in tb.tb_frame.f_code.co_filename
+
+
+def _message(err: BaseException) -> str:
+    """One line for a refusal: an ``OSError`` with its file, else the message."""
+    if isinstance(err, OSError) and err.filename:
+        text = f"{err.filename}: {err.strerror or err}"
+    else:
+        text = str(err) or type(err).__name__
+    return _one_line(text)
 
 
 def _refusal_in(err: BaseException) -> RefusalError | None:

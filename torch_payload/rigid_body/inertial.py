@@ -32,6 +32,7 @@ __all__ = [
     "PHI_NAMES",
     "InertialParameters",
     "inertia_matrix",
+    "inertia_problem",
     "inertia_vector",
     "pack",
     "unpack",
@@ -75,6 +76,47 @@ def inertia_vector(J: torch.Tensor) -> torch.Tensor:
     return torch.stack(
         (S[..., 0, 0], S[..., 0, 1], S[..., 0, 2], S[..., 1, 1], S[..., 1, 2], S[..., 2, 2]), -1
     )
+
+
+def inertia_problem(J: torch.Tensor, *, rtol: float = 1e-9) -> str | None:
+    """Why a 3x3 inertia about a body's centre of mass cannot be a rigid body's, or ``None``.
+
+    A rigid body's :math:`J_c` is symmetric and positive definite, and its principal moments
+    obey the triangle inequalities :math:`J_1 \\le J_2 + J_3` (and permutations: each is
+    :math:`\\int (r^2 - x_k^2)\\, dm`, so the sum of two is at least the third).
+
+    Args:
+        J: (3, 3) [kg m^2].
+        rtol: relative tolerance against the largest entry (rounding of a datasheet's
+            numbers; 1e-9 is far below any physical difference and far above float64's).
+
+    Returns:
+        One phrase for the first property that fails (the input's numbers in it), or
+        ``None`` when it is a rigid body's inertia.
+    """
+    J = torch.as_tensor(J, dtype=torch.float64)
+    if tuple(J.shape) != (3, 3):
+        return f"must be 3x3, got shape {tuple(J.shape)}"
+    if not bool(torch.isfinite(J).all()):
+        return "has entries that are not finite numbers"
+    scale = float(J.abs().max())
+    if scale == 0.0:
+        return "is zero (a body has a positive inertia about every axis)"
+    tol = rtol * scale
+    asym = float((J - J.T).abs().max())
+    if asym > tol:
+        i, j = divmod(int((J - J.T).abs().argmax()), 3)
+        return (f"is not symmetric (J[{i}][{j}] = {float(J[i, j]):g} but J[{j}][{i}] = "
+                f"{float(J[j, i]):g})")
+    moments = torch.linalg.eigvalsh(0.5 * (J + J.T))
+    if float(moments[0]) <= tol:
+        return (f"is not positive definite (principal moments "
+                f"{', '.join(f'{float(v):.4g}' for v in moments)} kg m^2)")
+    a, b, c = (float(v) for v in moments)
+    if c > a + b + tol:
+        return (f"breaks the triangle inequality of its principal moments ({c:.4g} > "
+                f"{a:.4g} + {b:.4g} kg m^2: no mass distribution has them)")
+    return None
 
 
 def pack(mass: torch.Tensor, first_moment: torch.Tensor, inertia: torch.Tensor) -> torch.Tensor:

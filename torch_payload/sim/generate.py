@@ -17,11 +17,14 @@ end the parts are joined into OUT (temporary file + rename) and the folder is re
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import shutil
 import time
+import warnings
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -39,6 +42,7 @@ from torch_payload.datasets import (
     QDD_COLUMNS,
     WRENCH_COLUMNS,
     Dataset,
+    DatasetError,
     DatasetMetadata,
     read_dataset,
     write_dataset,
@@ -50,7 +54,12 @@ from torch_payload.sim.robot import RobotDescription
 from torch_payload.sim.simulator import Recording, Simulator, check_rates
 from torch_payload.sim.trajectories import DATASET_KINDS, Trajectory, TrajectoryPlanner
 
-__all__ = ["GenerationConfig", "GenerationSummary", "generate_dataset", "record_frame"]
+__all__ = ["GenerationConfig", "GenerationSummary", "OutputBusyError", "generate_dataset",
+           "record_frame"]
+
+
+class OutputBusyError(ValueError):
+    """Another run is writing the same output now (it holds ``OUT.partial/.lock``)."""
 
 
 @dataclass(frozen=True)
@@ -228,6 +237,7 @@ def generate_dataset(
     *,
     progress: bool = True,
     condition: Any = None,
+    note: Callable[[str], None] | None = None,
 ) -> GenerationSummary:
     """Simulate ``cfg`` and write it to ``out`` (see the module docstring).
 
@@ -236,10 +246,29 @@ def generate_dataset(
         out: the Parquet file to write (its folder is created).
         progress: show a progress bar on stderr.
         condition: for ``excitation``, the regressor-condition function of the planner.
+        note: called with one line for what a resume repaired (a damaged part simulated
+            again); default: a ``RuntimeWarning``.
+
+    Raises:
+        OutputBusyError: another process is writing ``out`` now.
+        ValueError: an argument out of range, or ``OUT.partial`` holding an interrupted
+            run with other arguments.
+        DatasetWriteError: the disk refused a write (full, read-only), naming the file.
     """
     cfg.validate()
-    out = Path(out)
+    with _mujoco_warnings():
+        return _generate_locked(cfg, Path(out), progress=progress, condition=condition,
+                                note=note or _warn)
+
+
+def _generate_locked(cfg: GenerationConfig, out: Path, *, progress: bool, condition: Any,
+                     note: Callable[[str], None]) -> GenerationSummary:
+    """:func:`generate_dataset` after the validation: build, lock ``OUT.partial``, run."""
     start = time.perf_counter()
+    partial = out.with_name(out.name + ".partial")
+    if partial.exists() and not partial.is_dir():
+        raise ValueError(f"--out: {partial} (the resume folder of {out}) is a file; move or "
+                         "delete it and rerun")
     robot = RobotDescription.load(cfg.robot)
     payload = parse_payload(cfg.payload)
     noise = NoiseModel.from_name(cfg.noise)
@@ -247,44 +276,74 @@ def generate_dataset(
                     record_rate_hz=cfg.rate_hz,
                     plant=cfg.unit())
     offsets = noise.draw_offsets(np.random.default_rng([cfg.seed, 2**31 - 1]))
-    partial = out.with_name(out.name + ".partial")
     manifest = {"config": asdict(cfg), "robot_hash": robot.sha256,
                 "library_version": __version__}
-    partial.mkdir(parents=True, exist_ok=True)
+    created = not partial.exists()
+    with _exclusive(partial, out):
+        try:
+            summary = _generate(cfg, out, partial, manifest, sim, robot, noise, payload,
+                                offsets, progress=progress, condition=condition,
+                                note=note)
+        except BaseException:
+            # a run that failed before its first trajectory leaves no empty resume folder
+            if created and partial.is_dir() and not any(partial.glob("traj_*.parquet")):
+                shutil.rmtree(partial, ignore_errors=True)
+            raise
+    summary.wall_s = time.perf_counter() - start
+    return summary
+
+
+def _warn(text: str) -> None:
+    warnings.warn(text, RuntimeWarning, stacklevel=3)
+
+
+def _generate(cfg: GenerationConfig, out: Path, partial: Path, manifest: dict[str, Any],
+              sim: Simulator, robot: RobotDescription, noise: NoiseModel,
+              payload: PayloadSpec, offsets: np.ndarray, *, progress: bool, condition: Any,
+              note: Callable[[str], None]) -> GenerationSummary:
+    """The work of :func:`generate_dataset`, holding the lock of ``partial``."""
     man_path = partial / "run.json"
     if man_path.exists():
-        old = json.loads(man_path.read_text())
-        if old != json.loads(json.dumps(manifest)):
+        try:
+            old = json.loads(man_path.read_text())
+        except (OSError, ValueError):
+            old = None
+        if old is None:
+            note(f"{man_path} is damaged; starting the interrupted run afresh")
+            for part in partial.glob("traj_*.parquet"):
+                part.unlink()
+            man_path.unlink()
+        elif old != json.loads(json.dumps(manifest)):
             raise ValueError(
                 f"--out: {partial} holds an interrupted run with other arguments "
-                f"({old.get('config')}); rerun with those, or delete the folder")
-    else:
+                f"({old.get('config') if isinstance(old, dict) else old}); rerun with "
+                "those, or delete the folder")
+    if not man_path.exists():
         tmp = man_path.with_suffix(".tmp")
         tmp.write_text(json.dumps(manifest, indent=1))
         tmp.replace(man_path)
 
     ids = cfg.trajectory_ids()
-    done = {int(p.stem.split("_")[1]) for p in partial.glob("traj_*.parquet")}
-    summary = GenerationSummary(path=out, resumed=len(done & set(ids)))
+    extra_meta = {"shard": f"{cfg.shard[0]}/{cfg.shard[1]}"} if cfg.shard[1] > 1 else {}
+    meta = _metadata(cfg, sim, robot, noise, payload, extra_meta)
+    frames = _finished_parts(partial, set(ids), meta, note)
+    summary = GenerationSummary(path=out, resumed=len(frames))
     if condition is None and cfg.dataset == "excitation":
         condition = regressor_condition(robot)
     planner = _Planner(sim, cfg, condition)
-    extra_meta = {"shard": f"{cfg.shard[0]}/{cfg.shard[1]}"} if cfg.shard[1] > 1 else {}
-    meta = _metadata(cfg, sim, robot, noise, payload, extra_meta)
     bar = _progress(len(ids), progress, initial=summary.resumed)
     chains = sorted({i // cfg.chain_length for i in ids})
-    frames: dict[int, pd.DataFrame] = {}
     try:
         for c in chains:
             for i, traj in planner.chain(c):
-                if i in done:
+                if i in frames:
                     continue
                 rec = sim.run(traj)
                 frame = record_frame(rec, i, noise, cfg.rate_hz,
                                      np.random.default_rng([cfg.seed, i, 1]), offsets,
                                      sim.unit)
-                # atomic against an interrupted process; not fsync'ed or compressed: the
-                # parts live minutes and the final file below is written durably
+                # atomic against an interrupted process; not fsync'ed or compressed:
+                # the parts live minutes and the final file below is written durably
                 write_dataset(frame, meta, partial / f"traj_{i:06d}.parquet",
                               durable=False, compress=False)
                 frames[i] = frame
@@ -293,21 +352,103 @@ def generate_dataset(
                 bar.update(1)
     finally:
         bar.close()
-    for i in ids:  # the parts a previous, interrupted run left
-        if i not in frames:
-            part = read_dataset(partial / f"traj_{i:06d}.parquet")
-            if part.metadata != meta:
-                raise ValueError(f"--out: {partial} holds trajectory {i} with other metadata; "
-                                 "delete the folder and rerun")
-            frames[i] = part.frame
     final = Dataset(pd.concat([frames[i] for i in ids], ignore_index=True), meta)
-    write_dataset(final.frame, meta, out)
+    write_dataset(final.frame, meta, out)  # also removes killed writers' temporaries
     shutil.rmtree(partial)
     summary.trajectories = len(ids)
     summary.samples = len(final.frame)
     summary.rejections = dict(Counter(planner.planner.rejections))
-    summary.wall_s = time.perf_counter() - start
     return summary
+
+
+def _finished_parts(partial: Path, ids: set[int], meta: DatasetMetadata,
+                    note: Callable[[str], None]) -> dict[int, pd.DataFrame]:
+    """The frames of the parts an interrupted run left; a damaged one is removed (it is
+    simulated again) and named in a note."""
+    frames: dict[int, pd.DataFrame] = {}
+    for part in sorted(partial.glob("traj_*.parquet")):
+        try:
+            i = int(part.stem.split("_")[1])
+        except (IndexError, ValueError):
+            continue
+        if i not in ids:
+            continue
+        try:
+            ds = read_dataset(part)
+            why = None if ds.metadata == meta else "it holds other metadata"
+            if why is None and set(ds.frame["trajectory_id"].unique().tolist()) != {i}:
+                why = "it holds another trajectory"
+        except (DatasetError, OSError) as err:
+            why = " ".join(str(err).split())
+        if why is not None:
+            note(f"{part} is damaged ({why}); simulating trajectory {i} again")
+            part.unlink(missing_ok=True)
+            continue
+        frames[i] = ds.frame
+    return frames
+
+
+@contextlib.contextmanager
+def _exclusive(partial: Path, out: Path) -> Iterator[None]:
+    """Hold the advisory lock ``partial/.lock`` (creating ``partial``), or raise
+    :class:`OutputBusyError` at once when another process holds it."""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: no lock, one writer is the user's to ensure
+        partial.mkdir(parents=True, exist_ok=True)
+        yield
+        return
+    lock = partial / ".lock"
+    for _ in range(20):
+        partial.mkdir(parents=True, exist_ok=True)
+        try:
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666)
+        except FileNotFoundError:  # the other writer just finished and removed the folder
+            continue
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+            os.close(fd)
+            raise OutputBusyError(
+                f"--out {out}: another run (process {holder}) is writing it now; wait for "
+                "it to finish, or choose another --out") from None
+        try:
+            same = os.path.exists(lock) and os.stat(lock).st_ino == os.fstat(fd).st_ino
+        except OSError:
+            same = False
+        if not same:  # locked a file that the finished writer had removed: start again
+            os.close(fd)
+            continue
+        try:
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+            yield
+        finally:
+            os.close(fd)
+        return
+    raise OutputBusyError(f"--out {out}: other runs keep writing it; choose another --out")
+
+
+@contextlib.contextmanager
+def _mujoco_warnings() -> Iterator[None]:
+    """MuJoCo's warnings as ``RuntimeWarning``s (its default handler prints them and
+    appends them to ``MUJOCO_LOG.TXT`` in the working directory)."""
+    import mujoco
+
+    seen: set[str] = set()
+
+    def forward(text: str) -> None:
+        if text not in seen:
+            seen.add(text)
+            warnings.warn(f"MuJoCo: {text}", RuntimeWarning, stacklevel=2)
+
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(forward)
+    try:
+        yield
+    finally:
+        mujoco.set_mju_user_warning(previous)
 
 
 class _NoBar:

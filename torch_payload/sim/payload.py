@@ -10,22 +10,35 @@ The SPEC strings of ``torch-payload simulate --payload``::
 Metres and kilograms; ``offset`` is the payload's centre (box/cylinder) from the TCP in TCP
 axes, and the JSON's ``com`` / ``inertia`` (about the centre of mass) are in TCP axes too.
 A cylinder's axis is the TCP z axis (the gripper's approach direction).
+
+Refused, with the reason: a mass that is not > 0 or over the UR5's rated payload; an
+inertia that is not symmetric, not positive definite or breaks the triangle inequality
+(:func:`~torch_payload.rigid_body.inertial.inertia_problem`); a body that reaches farther
+than :data:`PAYLOAD_REACH_M` from the TCP (its centre of mass, or a box's or cylinder's
+farthest point), which no gripper holds.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 import torch
 
 from torch_payload.constants import UR5_PAYLOAD_LIMIT_KG
 from torch_payload.rigid_body import InertialParameters
+from torch_payload.rigid_body.inertial import inertia_problem
 
-__all__ = ["PayloadSpec", "parse_payload"]
+__all__ = ["PAYLOAD_REACH_M", "PayloadSpec", "parse_payload"]
+
+#: How far [m] from the TCP a held payload may reach (its centre of mass, or the farthest
+#: point of a box or cylinder). A UR5's whole reach is 0.85 m: a body 1 m out from the
+#: fingers is a typo (mm read as m) or a lever no gripper holds, not a payload.
+PAYLOAD_REACH_M: Final = 1.0
 
 
 @dataclass(frozen=True)
@@ -140,7 +153,21 @@ def parse_payload(spec: str | None) -> PayloadSpec:
             raise _error(spec, f"{key} must be > 0 m")
     if "size" in params and not all(s > 0 for s in params["size"]):
         raise _error(spec, "size must be > 0 m on every axis")
+    offset = params.get("offset", [0.0, 0.0, 0.0])
+    if kind == "box":  # a bound of the farthest corner, exact for a centred box
+        reach = math.hypot(*(abs(o) + s / 2 for o, s in zip(offset, params["size"],
+                                                             strict=True)))
+    else:  # the axis is TCP z: radially the offset plus the radius, axially half the length
+        reach = math.hypot(math.hypot(offset[0], offset[1]) + params["radius"],
+                           abs(offset[2]) + params["length"] / 2)
+    _check_reach(spec, f"the {kind}'s farthest point", reach)
     return PayloadSpec(kind, params, spec)
+
+
+def _check_reach(spec: str, what: str, distance: float) -> None:
+    if not distance <= PAYLOAD_REACH_M:
+        raise _error(spec, f"{what} is {distance:.3g} m from the TCP, farther than "
+                           f"{PAYLOAD_REACH_M:g} m (no gripper holds that; metres, not mm?)")
 
 
 def _parse_json(spec: str) -> PayloadSpec:
@@ -153,12 +180,22 @@ def _parse_json(spec: str) -> PayloadSpec:
         raise _error(spec, f"{path} is not valid JSON ({err})") from None
     if not isinstance(data, dict) or not {"mass", "com", "inertia"} <= set(data):
         raise _error(spec, f"{path} must hold an object with mass, com and inertia")
-    params: dict[str, Any] = {"mass": float(data["mass"]), "com": [float(x) for x in data["com"]],
-              "inertia": [[float(x) for x in row] for row in data["inertia"]]}
+    try:
+        params: dict[str, Any] = {
+            "mass": float(data["mass"]), "com": [float(x) for x in data["com"]],
+            "inertia": [[float(x) for x in row] for row in data["inertia"]]}
+    except (TypeError, ValueError) as err:
+        raise _error(spec, f"{path}: expected numbers for mass, com (3) and inertia (3x3 "
+                           f"about the centre of mass, kg m^2) ({err})") from None
     _check_mass(spec, params["mass"])
     if len(params["com"]) != 3 or len(params["inertia"]) != 3 or any(
             len(r) != 3 for r in params["inertia"]):
         raise _error(spec, "com must have 3 numbers and inertia 3x3")
+    if not all(math.isfinite(c) for c in params["com"]):
+        raise _error(spec, f"com must be finite numbers, got {params['com']}")
+    _check_reach(spec, "the centre of mass", math.hypot(*params["com"]))
+    if why := inertia_problem(torch.tensor(params["inertia"], dtype=torch.float64)):
+        raise _error(spec, f"the inertia {why}")
     body = PayloadSpec("body", params, spec)
     phi = body.inertial_about_tcp()
     assert phi is not None

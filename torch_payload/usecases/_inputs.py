@@ -1,5 +1,6 @@
 """What every use case does with its inputs: read a recording, check that it was made with
-the robot description given, write JSON that is strict (no NaN)."""
+the robot description given and that a calibration recording holds no payload, write JSON
+that is strict (no NaN)."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import pandas as pd
 
 from torch_payload.datasets import Dataset, read_dataset, robot_hash
 
-__all__ = ["as_dataset", "check_robot", "json_safe", "lacks_signal"]
+__all__ = ["as_dataset", "check_gripper_only", "check_robot", "json_safe", "lacks_signal"]
 
 
 def as_dataset(data: Dataset | pd.DataFrame | str | Path, name: str) -> Dataset:
@@ -31,6 +32,39 @@ def check_robot(ds: Dataset, text: str, name: str) -> None:
             f"{name}: the recording was made with another robot description (hash "
             f"{ds.metadata.robot_hash[:12]}…) than the one given ({robot_hash(text)[:12]}…); "
             "pass the URDF it was recorded with (--robot)")
+
+
+def payload_mass(ds: Dataset) -> float | None:
+    """The payload mass [kg] that ``ds``'s metadata records (``phi_payload[0]``, or an
+    imported recording's ``extra["payload_mass"]``), or ``None`` where it names none."""
+    md = ds.metadata
+    if md.phi_payload is not None:
+        return float(md.phi_payload[0])
+    mass = md.extra.get("payload_mass")
+    return float(mass) if isinstance(mass, int | float) and not isinstance(mass, bool) else None
+
+
+def check_gripper_only(**recordings: Dataset | None) -> None:
+    """Refuse a calibration recording (keyword: its argument's name, e.g.
+    ``calibration=``, ``reference_calibration=``; ``None``: not given) whose metadata says
+    that it holds a payload: the robot-alone model calibrated on it would take the payload
+    for part of the gripper (or of the links) and the payload would come out near zero.
+
+    Raises:
+        ValueError: ``--NAME FILE: the recording holds a payload ...``, saying what to pass.
+    """
+    for name, ds in recordings.items():
+        if ds is None:
+            continue
+        mass = payload_mass(ds)
+        if mass is None or not mass > 0:
+            continue
+        flag = "--" + name.replace("_", "-")
+        where = f" {ds.path}" if ds.path is not None else ""
+        raise ValueError(
+            f"{flag}{where}: the recording holds a payload (its metadata: {mass:g} kg); a "
+            "calibration recording must be of the gripper (robot) alone: pass the "
+            "recording made without the payload")
 
 
 def lacks_signal(ds: Dataset, signal: str) -> bool:

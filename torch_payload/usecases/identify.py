@@ -94,7 +94,13 @@ from torch_payload.rigid_body.identification import (
     solve_joint,
 )
 from torch_payload.signal import DEFAULT_CUTOFF_HZ, differentiate, lowpass, lowpass_padlen
-from torch_payload.usecases._inputs import as_dataset, check_robot, json_safe, lacks_signal
+from torch_payload.usecases._inputs import (
+    as_dataset,
+    check_gripper_only,
+    check_robot,
+    json_safe,
+    lacks_signal,
+)
 
 #: what the F/T route calls for the sensor frame's motion of a recording
 _Kinematics = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], SensorState]
@@ -394,6 +400,7 @@ def identify_payload(
     elif reference_calibration is not None:
         raise ValueError("--reference-calibration: goes with --reference and "
                          "--reference-mass")
+    check_gripper_only(calibration=cal, reference_calibration=ref_cal)
     if gain_std is not None and not (math.isfinite(gain_std) and gain_std >= 0):
         raise ValueError(f"--gain-std: expected a relative std >= 0, got {gain_std}")
     calibrated: dict[str, Any] = {}

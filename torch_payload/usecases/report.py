@@ -28,6 +28,7 @@ import numpy as np
 import torch
 
 from torch_payload.datasets import COLUMN_UNITS, EFFORT_COLUMNS, WRENCH_COLUMNS, Dataset
+from torch_payload.datasets.io import write_atomically
 from torch_payload.rigid_body import PHI_NAMES, InertialParameters, regressor
 from torch_payload.usecases._inputs import as_dataset, check_robot, lacks_signal
 
@@ -157,9 +158,8 @@ def write_report(
     ]
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".tmp")
-    tmp.write_text("\n".join(parts), encoding="utf-8")
-    tmp.replace(out)
+    html = "\n".join(parts).encode("utf-8")
+    write_atomically(out, lambda file: file.write(html))  # never a half report
     return out
 
 

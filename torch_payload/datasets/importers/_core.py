@@ -21,6 +21,7 @@ from torch_payload.datasets.io import Dataset
 from torch_payload.datasets.schema import N_JOINTS
 
 __all__ = [
+    "SENSOR_LIMITS",
     "TIME_UNITS",
     "ImportOptions",
     "ImportReport",
@@ -28,6 +29,7 @@ __all__ = [
     "JointStream",
     "WrenchHook",
     "WrenchStream",
+    "check_sensor_range",
 ]
 
 _Array = npt.NDArray[np.float64]
@@ -303,6 +305,50 @@ def _numeric(frame: pd.DataFrame, columns: Sequence[str], source: str, what: str
             )
         out[:, k] = values
     return out
+
+
+#: What no robot arm's sensors read, per signal: (limit, unit, what to check). A value
+#: beyond it is a unit or parsing error (degrees read as radians, a counter read as a
+#: value, an overflow), not a measurement. Generous on purpose: a multi-turn continuous
+#: joint stays far below 100 rad (16 turns), a UR joint below 3.2 rad/s and 330 N m, a
+#: large industrial arm below 10 rad/s and a few kN m; a wrist F/T sensor's range is
+#: 100-2,500 N and 10-300 N m (ATI's, Robotiq's, OnRobot's datasheets).
+SENSOR_LIMITS: Final[Mapping[str, tuple[float, str, str]]] = {
+    "q": (100.0, "rad", "the angle unit (--columns angle_unit=deg for degrees)"),
+    "qd": (100.0, "rad/s", "the angle and time units"),
+    "effort": (1e4, "N m", "the torque constants (--torque-constants) and the effort columns"),
+    "force": (1e4, "N", "the wrench columns and their unit"),
+    "torque": (1e4, "N m", "the wrench columns and their unit (N m, not N mm)"),
+}
+
+
+def check_sensor_range(values: _Array | None, signal: str, columns: Sequence[str],
+                       lines: npt.NDArray[np.int64], source: str, what: str,
+                       record: str = "line") -> None:
+    """Refuse a value beyond :data:`SENSOR_LIMITS` (NaN is left to the other checks).
+
+    Args:
+        values: (N, k) in SI units, or ``None`` (not recorded: nothing to check).
+        signal: a key of :data:`SENSOR_LIMITS`.
+        columns: the k column (or joint) names, for the message.
+        lines: (N,) the file line (or message number) of each row.
+
+    Raises:
+        DatasetError: naming the file, the column, the line and the value found.
+    """
+    if values is None or not len(values):
+        return
+    limit, unit, check = SENSOR_LIMITS[signal]
+    with np.errstate(invalid="ignore"):
+        bad = np.abs(values) > limit
+    if not bad.any():
+        return
+    row, col = (int(x[0]) for x in np.nonzero(bad))
+    raise DatasetError(
+        f"{what} {source!r}: {columns[col]} is {values[row, col]:g} {unit} at {record}"
+        f" {int(lines[row])} ({int(bad.sum())} value(s) beyond {limit:g} {unit}, which no"
+        f" sensor reads); refused: check {check}, or drop those rows"
+    )
 
 
 def _unknown_layout(what: str, source: str, found: Sequence[str], expected: str) -> DatasetError:

@@ -24,6 +24,7 @@ from torch_payload.datasets.importers._core import (
     _Array,
     _check_clock,
     _seconds,
+    check_sensor_range,
 )
 from torch_payload.datasets.importers.robot import _robot_text, urdf_joint_names
 from torch_payload.datasets.io import Dataset, write_dataset
@@ -197,6 +198,14 @@ def build_dataset(
     repairs: list[str] = []
     notes: list[str] = list(joints.notes)
     js, dropped = _select_arm(joints, names, repairs)
+    for signal, values in (("q", js.q), ("qd", js.qd), ("effort", js.effort)):
+        check_sensor_range(values, signal, [f"{signal} of joint {n!r}" for n in names],
+                           js.lines, js.source, "joint states", js.record)
+    if wrench is not None:
+        for signal, axes in (("force", slice(0, 3)), ("torque", slice(3, 6))):
+            check_sensor_range(wrench.wrench[:, axes], signal,
+                               [f"column {c!r}" for c in wrench.columns[axes]],
+                               wrench.lines, wrench.source, "wrench stream", wrench.record)
     _check_clock(js.t, js.lines, js.source, "joint states", record=js.record)
     dt = _nominal_period(js.t, js.source)
     rate = float(np.round(1.0 / dt, 6))

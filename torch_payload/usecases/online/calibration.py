@@ -20,7 +20,12 @@ from torch_payload.signal import (
     DEFAULT_CUTOFF_HZ,
     filter_variance_inflation,
 )
-from torch_payload.usecases._inputs import as_dataset, check_robot, lacks_signal
+from torch_payload.usecases._inputs import (
+    as_dataset,
+    check_gripper_only,
+    check_robot,
+    lacks_signal,
+)
 from torch_payload.usecases.online._constants import (
     DEFAULT_WRENCH_NOISE_STD,
     EFFORT_MIN_SPEED,
@@ -107,6 +112,7 @@ def calibrate(
     ds = as_dataset(calibration, "calibration")
     text = urdf_text(robot)
     check_robot(ds, text, "calibration")
+    check_gripper_only(calibration=ds)
     no_wrench = lacks_signal(ds, "wrench")
     if no_wrench and not effort:
         raise ValueError("calibration: the recording has no wrench (imported without an F/T "

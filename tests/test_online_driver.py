@@ -476,3 +476,16 @@ def test_gain_uncertainty_in_the_online_std_is_the_gains_effect(rec: dict[str, P
     assert fd[0] > 1e-3  # a gain error moves the mass: the check compares something
     np.testing.assert_allclose(added[:10], fd[:10], rtol=1e-5, atol=1e-9)
     assert any("drive gains taken as 10 %" in n for n in with_gains.notes)
+
+
+def test_cli_gain_std_reaches_the_std(rec: dict[str, Path],
+                                      capsys: pytest.CaptureFixture[str]) -> None:
+    """``identify-online --gain-std``: the effort route's std grows with it."""
+    from torch_payload.cli import main
+
+    stds = []
+    for g in ("0", "0.1"):
+        assert main(["identify-online", "--data", str(rec["box"]), "--calibration",
+                     str(rec["cal"]), "--source", "effort", "--gain-std", g, "--json"]) == 0
+        stds.append(json.loads(capsys.readouterr().out)["final_std"][0])
+    assert stds[1] > 2 * stds[0] > 0

@@ -202,7 +202,8 @@ def test_tare_out_a_folder(rec: dict[str, Path], tmp_path: Path,
 # -- identify-online, report --------------------------------------------------------------
 
 @pytest.mark.parametrize(("flag", "value"), [
-    ("--memory", "-1"), ("--every", "-1"), ("--cutoff", "0"), ("--memory", "nan")])
+    ("--memory", "-1"), ("--every", "-1"), ("--cutoff", "0"), ("--memory", "nan"),
+    ("--gain-std", "-0.1")])
 def test_online_bad_numbers(flag: str, value: str, rec: dict[str, Path],
                             capsys: pytest.CaptureFixture[str]) -> None:
     refused(capsys, ["identify-online", "--data", rec["payload"], flag, value], flag)

@@ -81,7 +81,8 @@ def _add_identify(sub: Any) -> None:
                    help="the robot alone on the reference's day (default: --calibration)")
     p.add_argument("--gain-std", type=non_negative_float, default=None,
                    help="relative std of uncalibrated drive gains (default 0.1 for efforts "
-                        "imported as currents times constants, else 0)")
+                        "imported as currents times given constants, 0.05 for the "
+                        "controller's own, 0 for torques)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_identify)
 

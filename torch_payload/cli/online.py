@@ -65,7 +65,8 @@ def run_identify_online(args: argparse.Namespace) -> int:
             source=args.source, method=args.method,
             memory_s=math.inf if args.memory <= 0 else args.memory, detect=not args.no_detect,
             robot=args.robot, base_frame=args.base_frame, sensor_frame=args.sensor_frame,
-            cutoff_hz=cutoff, filtering=args.filtering, per_sample=args.per_sample)
+            cutoff_hz=cutoff, filtering=args.filtering, per_sample=args.per_sample,
+            gain_std=args.gain_std)
     except _errors() as err:
         return _fail("identify-online", err)
     if args.json:
@@ -129,6 +130,10 @@ def add_parsers(subparsers: Any) -> None:
                    help="drive each sample through the whole online step (physics, rows, "
                         "filter, update) as a controller would, and time that step; the "
                         "same numbers to rounding, slower")
+    p.add_argument("--gain-std", type=non_negative_float, default=None,
+                   help="effort route: relative std of the drive gains, carried into the std "
+                        "(default 0.1 for efforts imported as currents times given "
+                        "constants, 0.05 for the controller's own, 0 for torques)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--every", type=non_negative_float, default=1.0,
                    help="print the running estimate every this many seconds (default 1; "

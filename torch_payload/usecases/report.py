@@ -379,11 +379,10 @@ def _parameters_section(ds: Dataset, batch: list[tuple[str, Any]],
              "method's own: the batch solver's (weighted least squares, estimated noise), the "
              "online estimator's model covariance at the end of the run.</p>",
              _table(header, rows)]
-    for label, ident in batch:  # the verdict of each batch fit (F/T route)
+    for label, ident in batch:  # the verdict of each batch fit (per axis or per joint)
         fq = getattr(ident, "fit_quality", None)
         if fq is not None:
-            ratios = ", ".join(f"{a} {r:.2g}x" for a, r in zip(
-                ("fx", "fy", "fz", "tx", "ty", "tz"), fq.ratio, strict=True))
+            ratios = ", ".join(f"{a} {r:.2g}x" for a, r in zip(fq.axes, fq.ratio, strict=True))
             parts.append(f'<p class="{"bad" if fq.fired else "muted"}">{_e(label)}: '
                          f"{_e(fq.verdict())} (residual rms / expected noise: {ratios}).</p>")
         if getattr(ident, "static", False):

@@ -489,3 +489,20 @@ def test_cli_gain_std_reaches_the_std(rec: dict[str, Path],
                      str(rec["cal"]), "--source", "effort", "--gain-std", g, "--json"]) == 0
         stds.append(json.loads(capsys.readouterr().out)["final_std"][0])
     assert stds[1] > 2 * stds[0] > 0
+
+
+def test_a_static_recording_is_named(rec: dict[str, Path], tmp_path: Path) -> None:
+    """identify-online on a robot holding still says that only the mass and the centre of
+    mass across gravity are in the data (batch identify reduces its answer the same way);
+    a moving recording says nothing of it."""
+    from torch_payload.datasets import Q_COLUMNS, QD_COLUMNS, QDD_COLUMNS
+
+    ds = read_dataset(rec["box"])
+    fr = ds.frame.copy()
+    fr[list(Q_COLUMNS)] = fr[list(Q_COLUMNS)].iloc[0].to_numpy()
+    fr[list(QD_COLUMNS) + list(QDD_COLUMNS)] = 0.0
+    still = write_dataset(fr, ds.metadata, tmp_path / "still.parquet")
+    run = run_online(still, calibration=rec["cal"])
+    assert any(n.startswith("static or nearly static recording") for n in run.notes)
+    moving = run_online(rec["box"], calibration=rec["cal"])
+    assert not any("static" in n for n in moving.notes)

@@ -299,7 +299,7 @@ def test_bad_data_files_are_one_line(kind: str, says: str, bad_data: dict[str, P
     err = _main_exit(["fit", "--config", TINY, f"--data.paths=[{bad_data[kind]}]",
                       f"--trainer.default_root_dir={root}"], monkeypatch, capsys)
     _one_line(err, "fit", says)
-    if kind in ("truncated", "csv", "nan"):  # a file's own fault: named by its file
+    if kind in ("truncated", "csv", "nan", "one_trajectory"):  # named by its file
         assert bad_data[kind].name in err
     assert not root.exists()  # no log folder left by a refused run
 

@@ -440,6 +440,9 @@ class PayloadDataModule(pl.LightningDataModule):
             "sensor_frame": self.sensor_frame,
             # the simulation seeds of the training data: live runs must use others
             "dataset_seeds": [m.seed for m in metas],
+            # how the F/T data was recorded and re-zeroed (live compares its own tare)
+            "noise_models": [m.noise_model for m in metas],
+            "ft_tared": ["ft_tare" in m.extra for m in metas],
             "seed": self.seed, "subsample": self.subsample,
             "fold": self.fold, "n_folds": self.n_folds,
             **{f"{name}_rows": len(rows) for name, rows in self._rows.items()},
@@ -524,7 +527,8 @@ class PayloadDataModule(pl.LightningDataModule):
             val_u, train_u = rest[:n_val], rest[n_val:]
         if self.test_fraction < 1 and len(train_u) == 0:
             raise ValueError(
-                f"split: {n_units} {what} leave none for training with val_fraction="
+                f"split: {n_units} {what} in {', '.join(repr(str(p)) for p in self.paths)}"
+                f" leave none for training with val_fraction="
                 f"{self.val_fraction}, test_fraction={self.test_fraction}; give more data or"
                 f" lower the fractions"
             )

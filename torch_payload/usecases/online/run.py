@@ -434,6 +434,8 @@ def run_online(
             truth.append((t0, t1, b))
     t_all = np.concatenate(t_parts)
     n_parts = [len(s.t) for s in sigs]
+    if (note := _static_note(fast, sigs)) is not None:
+        notes.append(note)
     if per_sample:
         step = OnlineStep(
             est, fast, source=source, rate_hz=rate,
@@ -531,6 +533,29 @@ def run_online(
                     timed="step" if per_sample else "update")
     _score(run)
     return run
+
+
+def _static_note(fast: Any, sigs: Sequence[OnlineSignals]) -> str | None:
+    """A warning when the sensor frame hardly moves over the whole stream (the batch
+    route's thresholds, :data:`~torch_payload.usecases.identify.STATIC_ACCEL` ...): only
+    the mass and the centre of mass across gravity are then in the data; the rest of the
+    running estimate is its prior."""
+    from torch_payload.usecases.identify import STATIC_ACCEL, STATIC_ANG_ACCEL, STATIC_ANG_VEL
+
+    sq = np.zeros(3)
+    n = 0
+    for sig in sigs:
+        st = fast.sensor_state(sig.q, sig.qd, sig.qdd)
+        sq += [float((np.asarray(x) ** 2).sum()) for x in (st.a, st.al, st.w)]
+        n += len(sig.q)
+    a, al, w = np.sqrt(sq / max(n, 1))
+    if a < STATIC_ACCEL and al < STATIC_ANG_ACCEL and w < STATIC_ANG_VEL:
+        return (f"static or nearly static recording (the sensor frame's rms acceleration "
+                f"{a:.2g} m/s^2, {al:.2g} rad/s^2, {w:.2g} rad/s): only the mass and the "
+                "centre of mass across gravity are in the data; the centre of mass along "
+                "gravity and the inertia printed are the prior's (move the wrist through "
+                "several orientations to see them)")
+    return None
 
 
 def _gain_sensitivity(fast: Any, dyn: Any, sigs: Sequence[OnlineSignals],

@@ -24,7 +24,18 @@ For each dataset kind (``cartesian``, ``cartesian_oc``) and plant:
 
 The perturbed plant (``--plant-seed``) is a unit that is not its URDF: the prior is wrong
 there and the GP has to learn the difference from that unit's gripper-only recordings.
-Noise model ``none`` throughout (the study's simulation had none).
+
+Noise (``--noise-models``): ``none`` (the study's simulation had none) for the rows above,
+and ``realistic`` (F/T white noise and offsets, encoder and qd noise, current noise; qdd
+the logger's difference of the noisy qd) for the README's recommended model
+(``--realistic-variants``) on both plants and both datasets, as ``torch-payload live`` runs
+by default: the F/T sensor re-zeroed at each trajectory's starting rest (training data of
+the wrench model, calibration of the baseline untouched: its offsets are estimated by the
+excitation), the offsets then known (not estimated again) in the payload from the isolated
+wrench (the batch F/T route of ``live``: static motions named, the centre of mass across
+gravity scored), the isolation judged against the simulator's noise-free twin of each live
+run (its exact payload wrench). ``--inputs causal`` trains the GPs on the causal inputs
+(``InputPreprocessing``) that live then rebuilds sample by sample.
 """
 
 from __future__ import annotations
@@ -36,6 +47,7 @@ import logging
 import sys
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -49,8 +61,9 @@ from _common import update_readme, write_result
 from torch_payload.datasets import SENSOR_COLUMNS, WRENCH_COLUMNS, read_dataset
 from torch_payload.kinematics import SensorKinematics
 from torch_payload.models import NewtonEulerPredictor, SerialPredictor, regression_metrics
+from torch_payload.models.features import InputPreprocessing
 from torch_payload.rigid_body import InertialParameters, identify, predict_wrench, regressor
-from torch_payload.usecases.live import check_models, stream
+from torch_payload.usecases.live import check_models, payload_from_isolated, stream
 
 REPO = Path(__file__).resolve().parents[1]
 STUDY_CSV = REPO.parent / "shared" / "reference" / "study_results.csv"
@@ -92,6 +105,8 @@ class Setup:
     lr: float
     live_trajectories: int
     live_seed: int
+    #: the GPs' input preprocessing (``InputPreprocessing.kind``)
+    inputs: str = "recorded"
 
 
 def _quiet() -> None:
@@ -128,7 +143,7 @@ def train_model(kind: str, features: str, prior: str, train_path: Path, setup: S
     cls = EffortGP if kind == "effort" else WrenchGP
     dm = PayloadDataModule(str(train_path), split="shuffled_rows", val_fraction=0.1,
                            test_fraction=0.1, subsample=setup.rows, batch_size=setup.batch_size,
-                           seed=0, generate_missing=False)
+                           seed=0, generate_missing=False, input_preprocessing=setup.inputs)
     pl.seed_everything(0, verbose=False)
     model = cls(features=features, num_inducing=setup.inducing, lr=setup.lr, prior=prior,
                 plot_trajectory=None)
@@ -144,7 +159,9 @@ def train_model(kind: str, features: str, prior: str, train_path: Path, setup: S
     # The study's protocol: rows of the training trajectories (shuffled-row test split).
     rows = dm.split_rows("test")
     rows = np.random.default_rng(0).choice(rows, size=min(5000, len(rows)), replace=False)
-    frame = read_dataset(train_path).frame.iloc[np.sort(rows)]
+    ds_train = read_dataset(train_path)
+    frame = InputPreprocessing(setup.inputs).apply(
+        ds_train.frame, ds_train.metadata.sample_rate_hz).iloc[np.sort(rows)]
     fs = model.feature_set
     x = torch.from_numpy(frame[list(fs.inputs)].to_numpy(dtype=np.float64, copy=True))
     y = torch.from_numpy(frame[list(fs.targets)].to_numpy(dtype=np.float64, copy=True))
@@ -200,19 +217,24 @@ def rezeroed(path: Path, phi_gripper: Any, offsets_from: Path | None = None) -> 
     return out
 
 
-def _tare_label(tare: Any) -> str:
-    """Row label of a tare mode: False (none), True (the ideal one), "rest"."""
-    return {False: "", True: ", F/T drift removed", "rest": ", F/T re-zeroed at rest"}[tare]
+def _tare_label(tare: Any, noise: str = "none") -> str:
+    """Row label of a tare mode: False (none), True (the ideal one), "rest"; and the noise."""
+    label = {False: "", True: ", F/T drift removed", "rest": ", F/T re-zeroed at rest"}[tare]
+    return label + ("" if noise == "none" else f", {noise} noise")
 
 
-def baseline_for(plant: str, plant_seed: int, urdf_text: str, tare: Any
+def _noise_tag(noise: str) -> str:
+    return "" if noise == "none" else f"_{noise}"
+
+
+def baseline_for(plant: str, plant_seed: int, urdf_text: str, tare: Any, noise: str = "none"
                  ) -> tuple[NewtonEulerPredictor, Any]:
     """The Newton–Euler baseline with the gripper identified from a 20 s excitation."""
     from torch_payload.usecases.identify import identify_payload
 
-    cal = _generate(DATA / f"calibration_{plant}{plant_seed}.parquet", dataset="excitation",
-                    trajectories=1, seed=10_000, excitation_duration=20.0,
-                    **_plant_args(plant, plant_seed))
+    cal = _generate(DATA / f"calibration_{plant}{plant_seed}{_noise_tag(noise)}.parquet",
+                    dataset="excitation", trajectories=1, seed=10_000,
+                    excitation_duration=20.0, noise=noise, **_plant_args(plant, plant_seed))
     phi = identify_payload(tared(cal) if tare is True else cal).parameters
     baseline = NewtonEulerPredictor(phi.phi, urdf_text)
     # Same model, the analytic Jdot qd (tested equal to the AD one to 1e-12, ~10x faster
@@ -240,21 +262,36 @@ def _payload_from(isolated: torch.Tensor, regressor_rows: torch.Tensor, *, offse
 
 
 def evaluate(serial: SerialPredictor, baseline: NewtonEulerPredictor, live_path: Path,
-             kin: SensorKinematics, urdf_effort: Any = None) -> dict[str, Any]:
+             kin: SensorKinematics, urdf_effort: Any = None, *, twin: Path | None = None,
+             offsets_known: bool = False, inputs: str = "recorded") -> dict[str, Any]:
     """Stream one live file; the metrics of ``torch-payload live`` for both predictors.
 
     ``urdf_effort``: the nominal URDF's joint-torque model (a ``RigidBodyPrior`` on the
     efforts), evaluated in batch beside the baseline's wrench: the physics' own effort R^2.
+    ``twin``: the noise-free twin of a noisy live file, whose exact motion gives the
+    payload's true wrench. ``offsets_known``: the file was re-zeroed at rest; the payload
+    from the isolated wrench then comes from ``live``'s batch route without offsets
+    (``mass_error_pct``; the OLS with offsets stays beside it as ``mass_error_pct_ols``).
+    ``inputs``: the GPs' input preprocessing, rebuilt sample by sample.
     """
     ds = read_dataset(live_path)
-    sensors = torch.from_numpy(ds.frame[list(SENSOR_COLUMNS)].to_numpy(dtype=np.float64))
-    res = stream(serial, baseline, sensors)
+    sensors = torch.from_numpy(ds.frame[list(SENSOR_COLUMNS)].to_numpy(dtype=np.float64,
+                                                                       copy=True))
+    res = stream(serial, baseline, sensors,
+                 inputs=InputPreprocessing(inputs).stream(ds.metadata.sample_rate_hz),
+                 trajectory_id=ds.frame["trajectory_id"].to_numpy())
     T = ds.tensors()
     s = kin(T["q"], T["qd"], T["qdd"])
     Y = regressor(s.w, s.al, s.a, s.g)
     if ds.metadata.phi_payload is not None:
+        s_true = s
+        if twin is not None:
+            Tt = read_dataset(twin).tensors()
+            if Tt["q"].shape != T["q"].shape:
+                raise RuntimeError(f"{twin}: not the noise-free twin of {live_path}")
+            s_true = kin(Tt["q"], Tt["qd"], Tt["qdd"])
         truth = predict_wrench(torch.tensor(ds.metadata.phi_payload, dtype=torch.float64),
-                               s.w, s.al, s.a, s.g)
+                               s_true.w, s_true.al, s_true.a, s_true.g)
     else:
         truth = torch.zeros_like(T["wrench"])
     gripper = T["wrench"] - truth
@@ -274,6 +311,17 @@ def evaluate(serial: SerialPredictor, baseline: NewtonEulerPredictor, live_path:
             est = _payload_from(iso, Y)
             true_p = InertialParameters(torch.tensor(ds.metadata.phi_payload,
                                                      dtype=torch.float64))
+            if offsets_known:
+                out[name]["mass_error_pct_ols"] = float(
+                    100 * abs(est.mass - true_p.mass) / true_p.mass)
+                found = payload_from_isolated(iso, ds, offsets=False)
+                est = found.parameters
+                d_com = est.com - true_p.com
+                out[name]["com_error_mm"] = float(1000 * d_com.norm())
+                if found.static and found.motion is not None:
+                    u = torch.tensor(found.motion.gravity_dir, dtype=torch.float64)
+                    out[name]["com_across_gravity_error_mm"] = float(
+                        1000 * (d_com - (d_com @ u) * u).norm())
             out[name]["mass_kg"] = float(est.mass)
             out[name]["mass_error_pct"] = float(100 * abs(est.mass - true_p.mass) / true_p.mass)
             # Without offsets: on paths that keep the MF's orientation, an offset and m g
@@ -318,35 +366,50 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from torch_payload.sim import RobotDescription
 
     setup = Setup(args.train_trajectories, args.rows, args.inducing, args.epochs,
-                  args.batch_size, args.lr, args.live_trajectories, args.live_seed)
+                  args.batch_size, args.lr, args.live_trajectories, args.live_seed, args.inputs)
     robot = RobotDescription.load(None)
     kin = SensorKinematics(robot.text, jdot="analytic")
     from torch_payload.models import RigidBodyPrior, resolve_features
 
     urdf_effort = RigidBodyPrior(
         resolve_features({"inputs": ["q", "qd", "qdd"], "targets": ["effort"]}), robot.text)
-    # (dataset, plant, plant seed, F/T drift removed, variants)
-    conditions = ([] if args.no_nominal
-                  else [(ds, "nominal", 0, False, list(VARIANTS)) for ds in DATASETS])
-    if not args.no_perturbed:
-        for ds in args.perturbed_datasets:
-            conditions += [(ds, "perturbed", args.plant_seed, tare, PERTURBED_VARIANTS)
-                           for tare in args.tare_modes]
-    cfg = f"r{setup.rows}_m{setup.inducing}_e{setup.epochs}"
+    # (dataset, plant, plant seed, F/T drift removed, variants, noise)
+    noises = args.noise_models
+    conditions: list[tuple[str, str, int, Any, list[str], str]] = []
+    if "none" in noises:
+        conditions += ([] if args.no_nominal
+                       else [(ds, "nominal", 0, False, list(VARIANTS), "none")
+                             for ds in DATASETS])
+        if not args.no_perturbed:
+            for ds in args.perturbed_datasets:
+                conditions += [(ds, "perturbed", args.plant_seed, tare, PERTURBED_VARIANTS,
+                                "none") for tare in args.tare_modes]
+    if "realistic" in noises:  # as `live` runs by default: re-zeroed at rest
+        plants = ([] if args.no_nominal else [("nominal", 0)]) + (
+            [] if args.no_perturbed else [("perturbed", args.plant_seed)])
+        conditions += [(ds, plant, seed, "rest", list(args.realistic_variants), "realistic")
+                       for plant, seed in plants for ds in args.realistic_datasets]
+    cfg = f"r{setup.rows}_m{setup.inducing}_e{setup.epochs}" + (
+        "" if setup.inputs == "recorded" else f"_{setup.inputs}")
     results: list[dict[str, Any]] = []
-    for dataset, plant, plant_seed, tare, variants in conditions:
-        baseline, phi_gripper = baseline_for(plant, plant_seed, robot.text, tare)
-        tag = f"{dataset}_{plant}{plant_seed}"
+    for dataset, plant, plant_seed, tare, variants, noise in conditions:
+        baseline, phi_gripper = baseline_for(plant, plant_seed, robot.text, tare, noise)
+        tag = f"{dataset}_{plant}{plant_seed}{_noise_tag(noise)}"
         raw = _generate(DATA / f"train_{tag}_n{setup.train_trajectories}.parquet",
                         dataset=dataset, trajectories=setup.train_trajectories,
-                        seed=TRAIN_SEED, **_plant_args(plant, plant_seed))
+                        seed=TRAIN_SEED, noise=noise, **_plant_args(plant, plant_seed))
         live: dict[str, Path] = {}
         raw_live: dict[str, Path] = {}
+        twins: dict[str, Path | None] = {}
         for p in ("none", PAYLOAD):
-            path = _generate(DATA / f"live_{tag}_s{setup.live_seed}_n{setup.live_trajectories}_"
-                             f"{p.split(':')[0]}.parquet", dataset=dataset,
+            stem = f"live_{tag}_s{setup.live_seed}_n{setup.live_trajectories}_{p.split(':')[0]}"
+            path = _generate(DATA / f"{stem}.parquet", dataset=dataset,
                              trajectories=setup.live_trajectories, seed=setup.live_seed,
-                             payload=p, **_plant_args(plant, plant_seed))
+                             payload=p, noise=noise, **_plant_args(plant, plant_seed))
+            twins[p] = None if noise == "none" else _generate(
+                DATA / f"{stem}_twin_none.parquet", dataset=dataset,
+                trajectories=setup.live_trajectories, seed=setup.live_seed, payload=p,
+                noise="none", **_plant_args(plant, plant_seed))
             raw_live[p] = path
             live[p] = (tared(path) if tare is True
                        else rezeroed(path, phi_gripper,
@@ -372,7 +435,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 log.info("%s %s: trained %s/%s in %.0f s, shuffled-row R^2 %.4f", wtag, kind,
                          feats, prior, trained[key]["train_s"],
                          trained[key]["shuffled_row_test"]["r2"])
-        common = {"dataset": dataset, "plant": plant, "plant_seed": plant_seed, "ft_tare": tare}
+        common = {"dataset": dataset, "plant": plant, "plant_seed": plant_seed, "ft_tare": tare,
+                  "noise": noise}
         ne_done: dict[str, Any] = {}
         for name in variants:
             (ef, ep), (wf, wp) = VARIANTS[name]
@@ -385,7 +449,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             row: dict[str, Any] = {"variant": name, **common, "effort_model": e_rec,
                                    "wrench_model": w_rec}
             for p, path in live.items():
-                ev = evaluate(serial, baseline, path, kin, urdf_effort)
+                ev = evaluate(serial, baseline, path, kin, urdf_effort, twin=twins[p],
+                              offsets_known=tare is not False, inputs=setup.inputs)
                 row["none" if p == "none" else "payload"] = ev["gp"]
                 ne_done["none" if p == "none" else "payload"] = ev["ne"]
                 log.info("%s tare=%s %s payload=%s: %s", tag, tare, name, p.split(":")[0],
@@ -395,7 +460,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                         **common,
                         "phi_gripper_identified": phi_gripper.phi.tolist(), **ne_done})
     return {"setup": setup.__dict__, "payload": {"name": PAYLOAD_NAME, "spec": PAYLOAD},
-            "noise": "none", "rows": results, "study_best": study_rows(), "targets": TARGETS}
+            "noise": noises, "rows": results, "study_best": study_rows(), "targets": TARGETS}
 
 
 def prior_cost(urdf_text: str, live_path: Path, n: int = 400) -> dict[str, float]:
@@ -421,7 +486,7 @@ def prior_cost(urdf_text: str, live_path: Path, n: int = 400) -> dict[str, float
         s = kin(r[:, :6], r[:, 6:12], r[:, 12:])
         return predict_wrench(phi, s.w, s.al, s.a, s.g)
 
-    calls = {
+    calls: dict[str, Callable[[torch.Tensor], Any]] = {
         "effort_prior (RigidBodyPrior, one RNEA pass)": p_e,
         "wrench_prior (RigidBodyPrior)": p_w,
         "reference: RobotDynamics.joint_torques": lambda r: dyn.joint_torques(
@@ -472,7 +537,13 @@ def markdown(payload: dict[str, Any]) -> str:
         f" {s['inducing']} inducing points, {s['epochs']} epochs; live: {s['live_trajectories']}"
         f" new trajectories (seed {s['live_seed']}), the same for every row, streamed one sample"
         f" at a time (fast path, one thread), gripper only and holding a"
-        f" {payload['payload']['name']}. Noise `none`. *Shuffled-row R^2* is the study's"
+        f" {payload['payload']['name']}. Noise `none`, except the rows whose plant says"
+        " *realistic noise*: there training and live data are `--noise realistic`, the F/T"
+        " sensor re-zeroed at each trajectory's starting rest (as `torch-payload live` does"
+        " by default), the isolation judged against the noise-free twin of each live run"
+        " (its exact payload wrench) and the mass identified with the offsets known (the"
+        " batch F/T route; the OLS with offsets estimated again in the JSON as"
+        " `mass_error_pct_ols`). *Shuffled-row R^2* is the study's"
         " protocol (rows of the training trajectories) and is **not** a test on new"
         " trajectories; all other columns are. Wrench R^2 is the serial prediction (effort"
         " model, then wrench model) against the gripper's wrench. Isolation RMSE: measured"
@@ -495,7 +566,7 @@ def markdown(payload: dict[str, Any]) -> str:
         else:
             sr, train = "–", "– (20 s excitation)"
             eff = _f(n["effort"]["r2"]) if "effort" in n else "–"
-        plant = r["plant"] + _tare_label(r.get("ft_tare", False))
+        plant = r["plant"] + _tare_label(r.get("ft_tare", False), r.get("noise", "none"))
         lines.append(
             f"| {r['variant']} | {r['dataset']} | {plant} | {sr} | {eff} |"
             f" {_f(n['wrench']['r2'])} | {_f(n['iso_force_N'])} / {_f(n['iso_torque_Nm'], '.4f')} |"
@@ -523,7 +594,12 @@ def markdown(payload: dict[str, Any]) -> str:
         " (`cartesian`) an offset and m g are nearly collinear: the offsets take up the"
         " gravity force and the mass is left to the accelerations (< 0.5 m/s^2 against g), so"
         " a model bias of a few 0.01 N correlated with the motion moves it by tens of percent"
-        " (the study's models: ~60 % with offsets, 0.01 % without, at 0.03 N isolation RMSE).",
+        " (the study's models: ~60 % with offsets, 0.01 % without, at 0.03 N isolation RMSE)."
+        " Rows re-zeroed (F/T drift removed or re-zeroed at rest): the first number is the"
+        " mass with the offsets known, from `torch-payload live`'s batch F/T route"
+        " (`payload_from_isolated`: filtered rows, a static motion named and scored on the"
+        " centre of mass across gravity, `com_across_gravity_error_mm` in the JSON); the OLS"
+        " with offsets estimated again is `mass_error_pct_ols` there.",
     ]
     samples = {f"{r['dataset']} {r['plant']}": (r["none"].get("samples"),
                                                  r["payload"].get("samples"))
@@ -564,15 +640,18 @@ def markdown(payload: dict[str, Any]) -> str:
 def _target_lines(payload: dict[str, Any]) -> list[str]:
     t = payload["targets"]
     out = []
-    conditions = sorted({(r["dataset"], r["plant"], r.get("ft_tare", False))
-                         for r in payload["rows"]},
-                        key=lambda c: (c[1] != "nominal", str(c[2]), DATASETS.index(c[0])))
-    for ds, plant, tare in conditions:
-        rows = [r for r in payload["rows"] if (r["dataset"], r["plant"], r.get("ft_tare", False))
-                == (ds, plant, tare) and "effort_model" in r]
+    def cond(r: dict[str, Any]) -> tuple[str, str, Any, str]:
+        return (r["dataset"], r["plant"], r.get("ft_tare", False), r.get("noise", "none"))
+
+    conditions = sorted({cond(r) for r in payload["rows"]},
+                        key=lambda c: (c[3], c[1] != "nominal", str(c[2]),
+                                       DATASETS.index(c[0])))
+    for ds, plant, tare, noise in conditions:
+        rows = [r for r in payload["rows"] if cond(r) == (ds, plant, tare, noise)
+                and "effort_model" in r]
         if not rows:
             continue
-        label = f"{ds}, {plant}" + _tare_label(tare)
+        label = f"{ds}, {plant}" + _tare_label(tare, noise)
 
         def best(get: Any, higher: bool, rows: list[dict[str, Any]] = rows
                  ) -> tuple[float, str]:
@@ -617,6 +696,17 @@ def main(argv: list[str] | None = None) -> int:
                     choices=["none", "ideal", "rest"],
                     help="F/T tare on the perturbed unit: none, ideal (the simulation's drift"
                          " removed) or rest (re-zeroed at each trajectory's starting rest)")
+    ap.add_argument("--noise-models", nargs="+", default=["none", "realistic"],
+                    choices=["none", "realistic"],
+                    help="noise-free rows (all variants) and/or realistic-noise rows")
+    ap.add_argument("--realistic-variants", nargs="+",
+                    default=["calibrated prior on both (wrench_qd)"], choices=list(VARIANTS),
+                    help="the variants of the realistic-noise rows (both plants, re-zeroed)")
+    ap.add_argument("--realistic-datasets", nargs="+", default=list(DATASETS),
+                    choices=DATASETS)
+    ap.add_argument("--inputs", default="recorded", choices=["recorded", "causal"],
+                    help="the GPs' input preprocessing (InputPreprocessing): the recorded "
+                         "columns, or qdd rebuilt causally (training and live alike)")
     ap.add_argument("--merge", action="store_true",
                     help="keep the rows of results/live.json of the conditions not run now")
     ap.add_argument("--retrain", action="store_true", help="ignore cached checkpoints")
@@ -650,7 +740,8 @@ def main(argv: list[str] | None = None) -> int:
             old = json.loads((RESULTS / f"{name}.json").read_text())
 
             def key(r: dict[str, Any]) -> tuple[Any, ...]:
-                return (r["dataset"], r["plant"], r.get("ft_tare", False))
+                return (r["dataset"], r["plant"], r.get("ft_tare", False),
+                        r.get("noise", "none"))
 
             ran = {key(r) for r in payload["rows"]}
             kept = [r for r in old["rows"] if key(r) not in ran]

@@ -14,8 +14,9 @@ import torch
 from torch_payload.datasets import SENSOR_COLUMNS, read_dataset
 from torch_payload.lightning import EffortGP, PayloadDataModule, WrenchGP
 from torch_payload.models import NewtonEulerPredictor, SerialPredictor
+from torch_payload.models.fast import num_threads
 from torch_payload.sim import default_urdf_path
-from torch_payload.usecases.live import check_models, run_live, stream
+from torch_payload.usecases.live import KNOWN_OFFSET_STD, check_models, run_live, stream
 
 TRAIN = {"dataset": "cartesian", "trajectories": 6, "chain_length": 6, "seed": 0}
 
@@ -103,7 +104,8 @@ def test_run_live_rezeroed_at_rest_on_a_drifting_unit(checkpoints: dict[str, Pat
                           "payload": "box:mass=1.0,size=0.1x0.1x0.1"}
     tared = run_live(checkpoints["effort"], checkpoints["wrench"], out_dir=tmp_path / "t",
                      tare="rest", **kw)
-    raw = run_live(checkpoints["effort"], checkpoints["wrench"], out_dir=tmp_path / "r", **kw)
+    raw = run_live(checkpoints["effort"], checkpoints["wrench"], out_dir=tmp_path / "r",
+                   tare="none", **kw)
     assert tared.info["tare"] == "rest" and raw.info["tare"] == "none"
     force = tared.info["isolation_rmse"]["Newton-Euler"]["force_rmse_N"]
     untared = raw.info["isolation_rmse"]["Newton-Euler"]["force_rmse_N"]
@@ -127,3 +129,121 @@ def test_live_identify_runs_the_online_estimator_on_the_stream(
     saved = json.loads((tmp_path / "live.json").read_text())
     assert set(saved["online"]) == set(result.online)
     assert "online identification, F/T" in result.table()
+
+
+REALISTIC_BOX: dict[str, Any] = {"trajectories": 3, "seed": 11, "progress": False,
+                                 "calibration_s": 5.0, "noise": "realistic",
+                                 "payload": "box:mass=1.0,size=0.1x0.1x0.1"}
+
+
+@pytest.fixture(scope="module")
+def realistic_tared(checkpoints: dict[str, Path], tmp_path_factory: pytest.TempPathFactory
+                    ) -> Any:
+    """A tared (the default) live run with realistic noise and a 1 kg box, --identify."""
+    out = tmp_path_factory.mktemp("live_realistic")
+    return run_live(checkpoints["effort"], checkpoints["wrench"], out_dir=out, identify=True,
+                    **REALISTIC_BOX)
+
+
+def test_a_tared_run_does_not_estimate_the_offsets_again(realistic_tared: Any) -> None:
+    """After the tare the online estimators' offsets stay at zero: their prior std
+    (KNOWN_OFFSET_STD, 1e-7 N) is what bounds them, a million times below the noise, and
+    the notes say they are known."""
+    from torch_payload.rigid_body.recursive import OFFSET_NAMES
+
+    result = realistic_tared
+    assert result.info["tare"] == "rest" and result.info["offsets_known"]
+    for name, run in result.online.items():
+        cols = [run.names.index(n) for n in OFFSET_NAMES]
+        offsets = np.abs(run.estimate[:, cols])
+        # 10 prior std: what a prior of 1e-7 N lets through at most (a 10-sigma move)
+        limit = 10 * np.asarray(KNOWN_OFFSET_STD)
+        assert (offsets <= limit).all(), (name, offsets.max(0))
+        assert any("known after the tare" in n for n in run.notes), run.notes
+    assert any("not estimated again" in n for n in result.info["notes"])
+
+
+def test_known_offsets_identify_the_box_from_the_isolated_wrench(realistic_tared: Any
+                                                                 ) -> None:
+    """Cartesian paths barely turn the sensor, so offsets estimated again trade off against
+    m and m c; known after the tare, the mass from the Newton–Euler isolated wrench is
+    within 2 %. Why 2 % is a fair bound for this noise: the tare's own offset error is the
+    F/T noise (0.1 N) over the ~30 rest samples of a trajectory, 0.02 N or 0.2 % of the
+    box's weight, and the gripper's calibration from a 5 s excitation adds about as much;
+    2 % is the issue's target and several times both."""
+    for name in ("Newton-Euler", "serial"):
+        got = realistic_tared.payload_identified[name]
+        assert got["offsets"] == "offsets known (tare)" and got["identified"], got
+        again = got["ols_offsets_estimated"]
+        assert got["mass_error_pct"] < 2.0, (name, got)
+        assert got["mass_error_pct"] < again["mass_error_pct"], (name, got, again)
+        # a Cartesian path holds the tool's orientation: named static, the centre of mass
+        # along gravity is not seen; across gravity it is, from the torque's m c x g
+        assert got["static"] and got["com_across_gravity_error_mm"] < 5.0, (name, got)
+    assert realistic_tared.info["offsets_separated_by_motion"] is False
+
+
+def test_isolation_is_judged_against_the_noise_free_twin(realistic_tared: Any) -> None:
+    """Realistic noise: the truth is the twin's exact payload wrench; force and torque
+    RMSE are reported apart. The Newton–Euler isolation cannot beat the sensor's white
+    noise (0.1 N, 0.005 N m per axis, FT 300 datasheet) against the exact truth, and with
+    the tare it stays within 3 times it."""
+    info = realistic_tared.info
+    assert "twin" in info["isolation_truth"]
+    ne = info["isolation_rmse"]["Newton-Euler"]
+    assert 0.9 * 0.1 < ne["force_rmse_N"] < 3 * 0.1, ne
+    assert 0.9 * 0.005 < ne["torque_rmse_Nm"] < 3 * 0.005, ne
+    assert "force RMSE" in realistic_tared.table()
+    # the effort model per joint beside the recording's effort noise and the R^2 it allows
+    joints = info["effort_per_joint"]
+    assert [j["noise_std_Nm"] for j in joints] == [0.3, 0.3, 0.3, 0.06, 0.06, 0.06]
+    for j in joints:
+        assert j["r2_ceiling"] < 1 and j["rmse_over_noise"] == j["rmse_Nm"] / j["noise_std_Nm"]
+    assert "ceiling" in realistic_tared.table()
+
+
+def test_without_a_rest_the_default_tare_refuses_with_what_to_do(
+        checkpoints: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """A recording that does not start at rest (here: a rest threshold that no noisy qd
+    meets) cannot be re-zeroed: `live` refuses with one line naming --tare none, exit 2."""
+    from torch_payload.cli.main import main
+    from torch_payload.usecases import tare
+
+    original = tare.tare_at_rest
+
+    def no_rest(*args: Any, **kw: Any) -> Any:
+        return original(*args, **{**kw, "rest_velocity": 1e-12})
+
+    monkeypatch.setattr(tare, "tare_at_rest", no_rest)
+    code = main(["live", "--effort", str(checkpoints["effort"]), "--wrench",
+                 str(checkpoints["wrench"]), "--trajectories", "1", "--seed", "3",
+                 "--noise", "realistic", "--out-dir", str(tmp_path), "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1, err
+    assert "does not start at rest" in err[0] and "--tare none" in err[0], err
+    assert not (tmp_path / "live.json").exists()
+
+
+def test_the_stream_runs_on_one_thread_and_restores_the_count(
+        checkpoints: dict[str, Path], monkeypatch: pytest.MonkeyPatch) -> None:
+    effort = EffortGP.load_from_checkpoint(str(checkpoints["effort"]))
+    wrench = WrenchGP.load_from_checkpoint(str(checkpoints["wrench"]))
+    serial = SerialPredictor(effort.gp, wrench.gp).precompute(variance=False)
+    ds = read_dataset(checkpoints["root"] / "train.parquet")
+    baseline = NewtonEulerPredictor(torch.tensor(ds.metadata.phi_gripper, dtype=torch.float64),
+                                    default_urdf_path())
+    seen: list[int] = []
+    forward = baseline.forward
+
+    def spy(x: torch.Tensor) -> Any:
+        seen.append(torch.get_num_threads())
+        return forward(x)
+
+    monkeypatch.setattr(baseline, "forward", spy)
+    before = torch.get_num_threads()
+    with num_threads(2):
+        stream(serial, baseline,
+               torch.from_numpy(ds.frame[SENSOR_COLUMNS].to_numpy(copy=True)[:5]))
+        assert torch.get_num_threads() == 2
+    assert seen == [1] * 5 and torch.get_num_threads() == before

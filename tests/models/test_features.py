@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import pytest
 import torch
 
@@ -19,6 +21,9 @@ from torch_payload.models import (
     input_std_floor,
     resolve_features,
 )
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 
 def test_presets_are_the_study_models() -> None:
@@ -110,3 +115,92 @@ def test_standardizer_floors_constant_columns_and_survives_state_dict() -> None:
     torch.testing.assert_close(t.transform(x), s.transform(x), rtol=0, atol=0)
     with pytest.raises(ValueError, match=r"x: expected shape \(\*batch, 2\), got \(100, 3\)"):
         s.fit(torch.zeros(100, 3))
+
+
+# ---- input preprocessing: one function for training (a frame) and live (sample by sample)
+
+
+def _frame(n_traj: int = 3, n: int = 80, seed: int = 0) -> pd.DataFrame:
+    """A frame of all sensor columns, noisy qd, trajectories of different lengths."""
+    import numpy as np
+    import pandas as pd
+
+    from torch_payload.datasets import SENSOR_COLUMNS
+
+    rng = np.random.default_rng(seed)
+    parts = []
+    for k in range(n_traj):
+        m = n + 7 * k
+        cols = {c: rng.normal(size=m) for c in SENSOR_COLUMNS}
+        t = np.arange(m) / 125.0
+        for j, c in enumerate(QD_COLUMNS):  # a smooth motion plus qd noise
+            cols[c] = np.sin(2.0 * t + j) + 3e-3 * rng.normal(size=m)
+        parts.append(pd.DataFrame({"trajectory_id": k, "t": t, **cols}))
+    return pd.concat(parts, ignore_index=True)
+
+
+@pytest.mark.parametrize("cutoff", [10.0, None])
+def test_causal_inputs_sample_by_sample_equal_the_training_frame(cutoff: float | None) -> None:
+    """Live (CausalInputs, one sample at a time, restarted per trajectory) builds exactly
+    what training builds from the whole frame: the same float64 recursion, so 1e-12."""
+    import numpy as np
+
+    from torch_payload.datasets import SENSOR_COLUMNS
+    from torch_payload.models.features import InputPreprocessing
+
+    frame = _frame()
+    prep = InputPreprocessing("causal", cutoff)
+    train = prep.apply(frame, 125.0)
+    live = prep.stream(125.0)
+    assert live is not None
+    rows = []
+    tid = frame["trajectory_id"].to_numpy()
+    sensors = torch.from_numpy(frame[list(SENSOR_COLUMNS)].to_numpy(copy=True))
+    for i in range(len(frame)):
+        if i == 0 or tid[i] != tid[i - 1]:
+            live.start()
+        rows.append(live(sensors[i][None])[0])
+    got = torch.stack(rows).numpy()
+    np.testing.assert_allclose(got, train[list(SENSOR_COLUMNS)].to_numpy(), rtol=0, atol=1e-12)
+    # only qdd changed; the first sample of each trajectory has no past: zero
+    others = [c for c in SENSOR_COLUMNS if c not in QDD_COLUMNS]
+    assert train[others].equals(frame[others])
+    firsts = np.r_[True, tid[1:] != tid[:-1]]
+    assert (train.loc[firsts, list(QDD_COLUMNS)].to_numpy() == 0).all()
+
+
+def test_causal_inputs_do_not_read_the_future_and_recorded_ones_do() -> None:
+    """Changing qd at sample k leaves the causal qdd before k untouched; the recorded
+    (logger's central difference) qdd at k - 1 already reads qd[k]."""
+    import numpy as np
+
+    from torch_payload.models.features import InputPreprocessing
+    from torch_payload.sim.noise import differentiate_velocity
+
+    frame = _frame(n_traj=1)
+    k = 40
+    later = frame.copy()
+    later.loc[k:, list(QD_COLUMNS)] += 0.5
+    prep = InputPreprocessing("causal", 10.0)
+    a, b = (prep.apply(f, 125.0)[list(QDD_COLUMNS)].to_numpy() for f in (frame, later))
+    np.testing.assert_array_equal(a[:k], b[:k])
+    # the step is seen from k on (the low-pass's first response, b0 x 62.5 rad/s^2)
+    assert (np.abs(a[k] - b[k]) > 0.01).all()
+    qd_a, qd_b = (f[list(QD_COLUMNS)].to_numpy() for f in (frame, later))
+    rec_a, rec_b = differentiate_velocity(qd_a, 125.0), differentiate_velocity(qd_b, 125.0)
+    assert np.abs(rec_a[k - 1] - rec_b[k - 1]).min() > 1.0
+
+
+def test_input_preprocessing_refuses_and_round_trips() -> None:
+    from torch_payload.models.features import InputPreprocessing
+
+    with pytest.raises(ValueError, match="input_preprocessing: expected one of recorded"):
+        InputPreprocessing("smooth")
+    with pytest.raises(ValueError, match="input_cutoff_hz: expected a positive"):
+        InputPreprocessing("causal", 0.0)
+    prep = InputPreprocessing("causal", 8.0, 2)
+    assert InputPreprocessing.from_dict(prep.to_dict()) == prep
+    assert InputPreprocessing.from_dict(None).kind == "recorded"
+    frame = _frame(n_traj=1)
+    assert InputPreprocessing().apply(frame, 125.0) is frame
+    assert InputPreprocessing().stream(125.0) is None

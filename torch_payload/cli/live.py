@@ -57,9 +57,10 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--plant-seed", type=non_negative_int, default=0)
     add_robot_arguments(p)
     p.add_argument("--out-dir", default="data/live")
-    p.add_argument("--tare", default="none", choices=("none", "rest"),
-                   help="rest: re-zero the F/T sensor at each trajectory's starting rest "
-                        "(a drifting sensor, --plant perturbed)")
+    p.add_argument("--tare", default="rest", choices=("rest", "none"),
+                   help="rest (default): re-zero the F/T sensor at each trajectory's starting "
+                        "rest; its offsets are then known and not estimated again; none: "
+                        "keep the recorded wrench (offsets estimated)")
     p.add_argument("--identify", action="store_true",
                    help="also identify the payload online over the live stream (F/T route "
                         "and from the GP-isolated wrench): running estimate, convergence")

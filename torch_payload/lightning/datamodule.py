@@ -69,6 +69,8 @@ from torch_payload.datasets import (
     read_dataset,
 )
 from torch_payload.models import FeatureSet, resolve_features
+from torch_payload.models.features import InputPreprocessing
+from torch_payload.signal import DEFAULT_CUTOFF_HZ
 
 if TYPE_CHECKING:
     from torch_payload.sim import RobotDescription
@@ -164,6 +166,12 @@ class PayloadDataModule(pl.LightningDataModule):
         base_frame: the chain's inertial base link; ``None``: :data:`DEFAULT_BASE_FRAME`.
         sensor_frame: the F/T measurement frame's link; ``None``:
             :data:`DEFAULT_SENSOR_FRAME`.
+        input_preprocessing: how the input values are built
+            (:class:`~torch_payload.models.features.InputPreprocessing`): ``"recorded"``
+            (default: the columns as they are) or ``"causal"`` (qdd from the backward
+            difference of qd, causally low-passed at ``input_cutoff_hz``), what ``live``
+            then rebuilds sample by sample; recorded in the checkpoint's data summary.
+        input_cutoff_hz: that low-pass's cut-off [Hz] (``None``: unfiltered).
     """
 
     def __init__(
@@ -185,8 +193,11 @@ class PayloadDataModule(pl.LightningDataModule):
         robot: str | None = None,
         base_frame: str | None = None,
         sensor_frame: str | None = None,
+        input_preprocessing: str = "recorded",
+        input_cutoff_hz: float | None = DEFAULT_CUTOFF_HZ,
     ) -> None:
         super().__init__()
+        self.input_preprocessing = InputPreprocessing(input_preprocessing, input_cutoff_hz)
         # "features" is the model's hyperparameter too; Lightning refuses the same key with
         # two values in the logged hparams, so the data module does not log its copy.
         self.save_hyperparameters(ignore=["features"])
@@ -404,7 +415,7 @@ class PayloadDataModule(pl.LightningDataModule):
         frames, sources, metas = [], [], []
         for i, path in enumerate(self.paths):
             ds = read_dataset(path)
-            frames.append(ds.frame)
+            frames.append(self.input_preprocessing.apply(ds.frame, ds.metadata.sample_rate_hz))
             sources.append(np.full(len(ds.frame), i, dtype=np.int64))
             metas.append(ds.metadata)
         robot = self.robot_description()
@@ -443,6 +454,7 @@ class PayloadDataModule(pl.LightningDataModule):
             # how the F/T data was recorded and re-zeroed (live compares its own tare)
             "noise_models": [m.noise_model for m in metas],
             "ft_tared": ["ft_tare" in m.extra for m in metas],
+            "input_preprocessing": self.input_preprocessing.to_dict(),
             "seed": self.seed, "subsample": self.subsample,
             "fold": self.fold, "n_folds": self.n_folds,
             **{f"{name}_rows": len(rows) for name, rows in self._rows.items()},

@@ -1,4 +1,4 @@
-"""Which dataset columns a model reads and predicts, and how they are standardized.
+r"""Which dataset columns a model reads and predicts, and how they are standardized.
 
 A :class:`FeatureSet` names the input columns ``x`` and the target columns ``y`` of a model,
 by the column names of :mod:`torch_payload.datasets`. Two presets are the study's models:
@@ -25,14 +25,31 @@ order does not change the model.
 :class:`Standardizer` maps a column to zero mean and unit standard deviation with statistics
 fitted on training rows only; it is an ``nn.Module`` whose statistics are buffers, so that
 they travel in every ``state_dict`` and checkpoint.
+
+:class:`InputPreprocessing` says how the *values* of the input columns are built from a
+recording, one function for training (:meth:`InputPreprocessing.apply`, a whole frame) and
+live (:meth:`InputPreprocessing.stream`, sample by sample), tested equal. ``"recorded"``
+takes the file's columns as they are; there ``qdd`` is a logger's central difference of the
+(noisy) ``qd``, which needs the *next* sample, so in a live loop it is not causal.
+``"causal"`` rebuilds ``qdd`` from what the sample's time has: the backward difference of
+``qd``, low-passed causally (the Butterworth of :mod:`torch_payload.signal`, started from
+zero at each trajectory's start, as the online estimator's row filter is):
+
+.. math::
+
+    \ddot q_k = \mathrm{LP}\big((\dot q_k - \dot q_{k-1})\, f_s\big), \qquad
+    \ddot q_0 = \mathrm{LP}(0)
+
+q and qd stay as recorded (encoder quantisation and 3e-3 rad/s: small against their range).
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Final
+from typing import TYPE_CHECKING, Any, Final
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -47,12 +64,19 @@ from torch_payload.datasets import (
     WRENCH_COLUMNS,
 )
 from torch_payload.models._settings import INPUT_STD_FLOOR, TARGET_STD_FLOOR
+from torch_payload.signal import DEFAULT_CUTOFF_HZ, DEFAULT_ORDER, StreamingLowpass, causal_lowpass
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = [
     "COLUMN_GROUPS",
+    "INPUT_PREPROCESSINGS",
     "PRESETS",
+    "CausalInputs",
     "FeatureSet",
     "FeatureSpec",
+    "InputPreprocessing",
     "Standardizer",
     "input_std_floor",
     "resolve_features",
@@ -277,3 +301,99 @@ class Standardizer(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Same as :meth:`transform`."""
         return self.transform(x)
+
+
+#: The kinds of :class:`InputPreprocessing` (module docstring).
+INPUT_PREPROCESSINGS: Final = ("recorded", "causal")
+
+
+@dataclass(frozen=True)
+class InputPreprocessing:
+    """How a model's input values are built from a recording (module docstring).
+
+    Attributes:
+        kind: ``"recorded"`` (the columns as they are) or ``"causal"`` (qdd from the
+            backward difference of qd, causally low-passed).
+        cutoff_hz: the low-pass cut-off [Hz] of the causal qdd; ``None``: unfiltered.
+        order: the Butterworth order.
+    """
+
+    kind: str = "recorded"
+    cutoff_hz: float | None = DEFAULT_CUTOFF_HZ
+    order: int = DEFAULT_ORDER
+
+    def __post_init__(self) -> None:
+        if self.kind not in INPUT_PREPROCESSINGS:
+            raise ValueError(f"input_preprocessing: expected one of "
+                             f"{', '.join(INPUT_PREPROCESSINGS)}, got {self.kind!r}")
+        if self.cutoff_hz is not None and not (np.isfinite(self.cutoff_hz)
+                                               and self.cutoff_hz > 0):
+            raise ValueError(f"input_cutoff_hz: expected a positive cut-off [Hz] or None, got "
+                             f"{self.cutoff_hz}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain form for a checkpoint's data summary; :meth:`from_dict` reads it back."""
+        return {"kind": self.kind, "cutoff_hz": self.cutoff_hz, "order": self.order}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any] | None) -> InputPreprocessing:
+        """From :meth:`to_dict`; ``None`` (a checkpoint that predates it): ``"recorded"``."""
+        if d is None:
+            return cls()
+        return cls(str(d.get("kind", "recorded")), d.get("cutoff_hz", DEFAULT_CUTOFF_HZ),
+                   int(d.get("order", DEFAULT_ORDER)))
+
+    def qdd(self, qd: np.ndarray, rate_hz: float) -> np.ndarray:
+        """The causal qdd ``(n, 6)`` [rad/s^2] of one trajectory's ``qd: (n, 6)`` [rad/s]."""
+        d = np.zeros_like(qd, dtype=np.float64)
+        d[1:] = np.diff(qd, axis=0) * rate_hz
+        if self.cutoff_hz is None or len(d) == 0:
+            return d
+        return causal_lowpass(d, rate_hz, self.cutoff_hz, order=self.order, start="zero")
+
+    def apply(self, frame: pd.DataFrame, rate_hz: float) -> pd.DataFrame:
+        """``frame`` with its qdd columns rebuilt per trajectory (training; a copy), or
+        ``frame`` itself for ``"recorded"``. Rows of a trajectory must be in time order."""
+        if self.kind == "recorded":
+            return frame
+        out = frame.copy()
+        qd_cols, qdd_cols = list(QD_COLUMNS), list(QDD_COLUMNS)
+        for _, rows in frame.groupby("trajectory_id", sort=False).indices.items():
+            qd = frame[qd_cols].to_numpy(np.float64)[rows]
+            out.iloc[rows, [out.columns.get_loc(c) for c in qdd_cols]] = self.qdd(qd, rate_hz)
+        return out
+
+    def stream(self, rate_hz: float, columns: Sequence[str] = SENSOR_COLUMNS
+               ) -> CausalInputs | None:
+        """The same, one sample at a time (live); ``None`` for ``"recorded"``."""
+        return None if self.kind == "recorded" else CausalInputs(self, rate_hz, columns)
+
+
+class CausalInputs:
+    """:meth:`InputPreprocessing.apply` sample by sample: call :meth:`start` at each
+    trajectory's first sample, then ``self(sensors)`` for each sample ``(1, C)`` or ``(C,)``
+    (columns ``columns``), which returns it with qdd replaced by the causal one."""
+
+    def __init__(self, prep: InputPreprocessing, rate_hz: float,
+                 columns: Sequence[str] = SENSOR_COLUMNS) -> None:
+        self.prep, self.rate_hz = prep, float(rate_hz)
+        pos = {c: i for i, c in enumerate(columns)}
+        self._qd = [pos[c] for c in QD_COLUMNS]
+        self._qdd = torch.tensor([pos[c] for c in QDD_COLUMNS])
+        self.start()
+
+    def start(self) -> None:
+        """A new trajectory: no previous qd, the filter at zero."""
+        self._prev: np.ndarray | None = None
+        self._lp = (None if self.prep.cutoff_hz is None else
+                    StreamingLowpass(6, self.rate_hz, self.prep.cutoff_hz,
+                                     order=self.prep.order, start="zero"))
+
+    def __call__(self, sensors: torch.Tensor) -> torch.Tensor:
+        qd = sensors.reshape(-1)[self._qd].detach().cpu().numpy().astype(np.float64)
+        d = np.zeros(6) if self._prev is None else (qd - self._prev) * self.rate_hz
+        self._prev = qd
+        qdd = d if self._lp is None else self._lp(d)
+        out = sensors.clone()
+        out[..., self._qdd] = torch.from_numpy(qdd).to(sensors)
+        return out

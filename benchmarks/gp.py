@@ -29,7 +29,19 @@ recorded too.
   collapsed bound instead of the SVGP ELBO. ``--gpy-independent-iters`` each.
 
 The speed-up is GPy's optimisation time over the time our model took to first reach a
-held-out RMSE equal to or better than GPy's final one (issue target: >= 5x).
+held-out RMSE equal to or better than GPy's final one (issue target: >= 15x).
+
+``--recipe conjugate`` trains ours as ``GPModule(variational="conjugate")`` does
+(a ``--hyper-inducing``-point model learns the kernel, mean and noise by NGD + Adam; every
+``--eval-every`` of its steps the full model's q(u) and noise are solved in closed form on
+all rows, inside the clock); ``--recipe adam`` (the default) is Adam on everything. At
+7,000 rows and 210 inducing points Adam is the faster of the two to GPy's RMSE: the
+conjugate recipe's inducing points stay at their k-means places, and at this M that costs
+more accuracy than its closed-form q(u) saves time (measured: held-out RMSE 1.41 after
+600 small-model steps / 21 s CPU, 1.25 after 1,500 steps with lr 0.1 / 68 s, against GPy
+independent's 1.114 and Adam's 1.053).
+``--gpy-from results/gp.json`` reuses GPy's results of an earlier run on the same rows
+(checked) instead of refitting GPy; the table marks them "recorded run".
 
 Part 2, latency: one sample at a time through the serial predictor (effort GP, then wrench
 GP) at 2,100 inducing points per output, one CPU thread: the precomputed fast path with the
@@ -81,11 +93,16 @@ REPO = Path(__file__).resolve().parents[1]
 #: ~ batch x M^2 x outputs, so the smallest of those batches is the fastest.
 LEARNING_RATE = 0.1
 BATCH_SIZE = 256
+#: The conjugate recipe's small model (GPyTorch's NGD example step 0.1; Adam 0.05 for the
+#: kernel, mean and noise, as the study-size configs) and its inducing points.
+CONJUGATE_LR = 0.05
+CONJUGATE_NGD_LR = 0.1
+HYPER_INDUCING = 64
 #: Rows per chunk when predicting many rows through the fast path: a chunk holds
 #: rows x outputs x M kernel values (4,096 x 6 x 2,100 float64 = 413 MB at the largest M).
 EVAL_CHUNK_ROWS = 4096
 #: The issue's targets.
-SPEEDUP_TARGET = 5.0
+SPEEDUP_TARGET = 15.0
 LATENCY_TARGET_MS = 2.0
 
 
@@ -189,6 +206,66 @@ def train_svgp(
     return trace
 
 
+def train_conjugate(
+    gp: GPPredictor,
+    x: torch.Tensor,
+    y: torch.Tensor,
+    *,
+    steps: int,
+    evaluate: Callable[[GPPredictor], dict[str, Any]],
+    eval_every: int,
+    hyper_inducing: int,
+    batch_size: int = BATCH_SIZE,
+    lr: float = CONJUGATE_LR,
+    ngd_lr: float = CONJUGATE_NGD_LR,
+    seed: int = 0,
+) -> list[dict[str, Any]]:
+    """``GPModule(variational="conjugate")``'s recipe without Lightning's loop: a small
+    model (``hyper_inducing`` of ``gp``'s k-means points) learns the kernel, mean and noise
+    by NGD + Adam; every ``eval_every`` of its steps they are copied into ``gp``, whose q(u)
+    and noise are solved in closed form over all rows (clock running), then ``evaluate``
+    runs with the clocks stopped.
+
+    Returns:
+        one record per evaluation, as :func:`train_svgp`'s (``step``: the small model's).
+    """
+    from torch_payload.models.svgp import MultitaskSVGP
+
+    xs, ys = gp.standardize(x, y)
+    assert ys is not None
+    svgp = gp.svgp
+    g = torch.Generator().manual_seed(seed)
+    pick = torch.randperm(svgp.num_inducing, generator=g)[:hyper_inducing]
+    small = MultitaskSVGP(min(hyper_inducing, svgp.num_inducing), svgp.input_dim,
+                          svgp.num_tasks, natural_gradient=True,
+                          inducing_points=svgp.inducing_points[:, pick].detach())
+    trace: list[dict[str, Any]] = []
+    cpu = wall = 0.0
+    done = 0
+    while done < steps:
+        chunk = min(eval_every, steps - done)
+        c0, w0 = time.process_time(), time.perf_counter()
+        small.fit_minibatch(xs, ys, steps=chunk, batch_size=batch_size, lr=lr, ngd_lr=ngd_lr,
+                            seed=seed + done)
+        svgp.copy_hyperparameters_(small)
+        stats = None
+        for i in range(0, len(xs), EVAL_CHUNK_ROWS):
+            rows = slice(i, i + EVAL_CHUNK_ROWS)
+            part = svgp.conjugate_statistics(xs[rows], ys[rows])
+            stats = part if stats is None else stats.add_(part)
+        assert stats is not None
+        elbo = svgp.conjugate_update(stats, len(xs))
+        cpu += time.process_time() - c0
+        wall += time.perf_counter() - w0
+        done += chunk
+        with torch.no_grad():
+            record = {"step": done, "cpu_s": cpu, "wall_s": wall, "elbo": elbo, **evaluate(gp)}
+        trace.append(record)
+        print(f"  ours step {done:5d}  cpu {cpu:7.1f} s  held-out RMSE {record['rmse']:.4f}"
+              f"  R^2 {record['r2']:.4f}", flush=True)
+    return trace
+
+
 # ---------------------------------------------------------------------- GPy
 
 
@@ -230,6 +307,41 @@ def gpy_predict(models: list[Any], xs: np.ndarray) -> np.ndarray:
     return np.concatenate(means, axis=1)
 
 
+def recorded_gpy(path: Path, *, train_rows: int, test_rows: int, num_inducing: int, seed: int,
+                 trace: list[dict[str, Any]]) -> dict[str, Any]:
+    """GPy's results from an earlier run of this script (``results/gp.json``), on the same
+    rows (checked: training and test rows, inducing points, seed), with our speed-up
+    recomputed against this run's trace. GPy is float64 L-BFGS-B from fixed starts on
+    fixed rows, so its result does not change between runs; its CPU seconds were measured
+    on the machine of that run (recorded with it)."""
+    import json
+
+    old = json.loads(Path(path).read_text())
+    cmp = old.get("comparison") or {}
+    same = (cmp.get("train_rows"), cmp.get("test_rows"), cmp.get("num_inducing"),
+            cmp.get("dataset", {}).get("seed"))
+    if same != (train_rows, test_rows, num_inducing, seed) or not cmp.get("gpy"):
+        raise SystemExit(
+            f"--gpy-from {path}: its GPy run was on (train rows, test rows, inducing, seed)"
+            f" {same}, this one on {(train_rows, test_rows, num_inducing, seed)}; rerun GPy"
+        )
+    out: dict[str, Any] = {}
+    for key, g in cmp["gpy"].items():
+        reach = next((r for r in trace if r["rmse"] <= g["test"]["rmse"]), None)
+        speedup = None if reach is None else g["cpu_s"] / max(reach["cpu_s"], 1e-9)
+        out[key] = {**g, "recorded": {"from": str(path), "date": old.get("machine", {}).get("date"),
+                                      "machine": old.get("machine")},
+                    "ours_reaches_rmse_at": None if reach is None else
+                    {k: reach[k] for k in ("step", "cpu_s", "wall_s", "rmse", "r2")},
+                    "speedup_to_equal_rmse": speedup,
+                    "speedup_full_budget": g["cpu_s"] / trace[-1]["cpu_s"],
+                    "meets_target": speedup is not None and speedup >= SPEEDUP_TARGET}
+        at = "never" if reach is None else f"{reach['cpu_s']:.1f} s cpu"
+        print(f"  {key} (recorded): held-out RMSE {g['test']['rmse']:.4f}, {g['cpu_s']:.1f} s"
+              f" cpu; ours reaches it after {at}: speed-up {speedup}", flush=True)
+    return out
+
+
 # ---------------------------------------------------------------------- part 1
 
 
@@ -267,20 +379,34 @@ def compare_with_gpy(args: argparse.Namespace) -> dict[str, Any]:
     xts = gp.x_scaler.transform(xt).numpy()
     z0 = gp.svgp.inducing_points[0].detach().to(torch.float64).numpy().copy()
 
-    print("ours (GPyTorch SVGP):", flush=True)
-    trace = train_svgp(gp, x, y, steps=args.steps, evaluate=evaluate,
-                       eval_every=args.eval_every, seed=args.seed)
+    print(f"ours (GPyTorch SVGP, {args.recipe}):", flush=True)
+    if args.recipe == "adam":
+        trace = train_svgp(gp, x, y, steps=args.steps, evaluate=evaluate,
+                           eval_every=args.eval_every, seed=args.seed)
+        how = "Adam, mini-batch ELBO"
+    else:
+        trace = train_conjugate(gp, x, y, steps=args.steps, evaluate=evaluate,
+                                eval_every=args.eval_every, hyper_inducing=args.hyper_inducing,
+                                lr=args.hyper_lr, seed=args.seed)
+        how = (f"kernel, mean and noise by NGD + Adam on a {args.hyper_inducing}-point model,"
+               " then q(u) and noise of the full model in closed form (GPModule"
+               " variational='conjugate'); k-means inducing points")
     final = trace[-1]
     ours = {"library": "torch_payload (GPyTorch SVGP)", "model": "6 independent outputs, ARD-RBF"
-            " each, own inducing points and noise; float32; Adam, mini-batch ELBO",
-            "steps": args.steps, "batch_size": BATCH_SIZE, "lr": LEARNING_RATE,
+            f" each, own inducing points and noise; float32; {how}", "recipe": args.recipe,
+            "steps": args.steps, "batch_size": BATCH_SIZE,
+            "lr": LEARNING_RATE if args.recipe == "adam" else args.hyper_lr,
+            "hyper_inducing": None if args.recipe == "adam" else args.hyper_inducing,
             "kmeans_cpu_s": init_cpu, "cpu_s": final["cpu_s"], "wall_s": final["wall_s"],
             "test": metrics_record(regression_metrics(
                 predict_mean(gp.precompute(variance=False), xt), yt), names),
             "trace": trace}
 
     gpy: dict[str, Any] = {}
-    if not args.skip_gpy:
+    if args.gpy_from is not None:
+        gpy = recorded_gpy(args.gpy_from, train_rows=len(x), test_rows=len(xt),
+                           num_inducing=num_inducing, seed=args.seed, trace=trace)
+    elif not args.skip_gpy:
         import GPy
 
         variants = {"shared": ("GPy SparseGPRegression, one model, 6 outputs sharing one"
@@ -381,11 +507,13 @@ def markdown(result: dict[str, Any]) -> str:
             f" ({cmp['test_rows']:,} rows). One thread each, CPU seconds.",
             "",
             "| model | training CPU s | held-out RMSE [N m] | held-out R^2 | ours reaches that RMSE"
-            " after | speed-up | target >= 5x |",
+            f" after | speed-up | target >= {cmp['speedup_target']:.0f}x |",
             "|---|---|---|---|---|---|---|",
         ]
         o = cmp["ours"]
-        lines.append(f"| ours: GPyTorch SVGP, {o['steps']} Adam steps | {o['cpu_s']:.1f} |"
+        what = (f"{o['steps']} Adam steps" if o.get("recipe", "adam") == "adam" else
+                f"conjugate, {o['steps']} small-model steps")
+        lines.append(f"| ours: GPyTorch SVGP, {what} | {o['cpu_s']:.1f} |"
                      f" {o['test']['rmse']:.3f} | {o['test']['r2']:.3f} | | | |")
         for key, g in cmp["gpy"].items():
             reach = g["ours_reaches_rmse_at"]
@@ -393,7 +521,9 @@ def markdown(result: dict[str, Any]) -> str:
             sp = "-" if g["speedup_to_equal_rmse"] is None else f"{g['speedup_to_equal_rmse']:.1f}x"
             met = "**met**" if g["meets_target"] else "**not met**"
             iters = ", ".join(sorted({m["status"] for m in g["models"]}))
-            lines.append(f"| GPy {key} ({len(g['models'])} model(s), <= {g['max_iters']} L-BFGS-B"
+            rec = " (recorded run)" if "recorded" in g else ""
+            lines.append(f"| GPy {key}{rec} ({len(g['models'])} model(s), <= {g['max_iters']}"
+                         " L-BFGS-B"
                          f" iterations each: {iters}) | {g['cpu_s']:.1f} | {g['test']['rmse']:.3f}"
                          f" | {g['test']['r2']:.3f} | {at} | {sp} | {met} |")
         lines.append("")
@@ -423,19 +553,33 @@ def main() -> None:
                    help="simulated cartesian trajectories (default 100, ~10 s)")
     p.add_argument("--test-fraction", type=float, default=0.2,
                    help="share of the trajectories held out for the test (default 0.2)")
-    p.add_argument("--steps", type=int, default=1500, help="our Adam steps (default 1500)")
+    p.add_argument("--steps", type=int, default=None,
+                   help="our steps (default: 1500 Adam steps, or 600 of the small model)")
     p.add_argument("--eval-every", type=int, default=25)
     p.add_argument("--gpy-iters", type=int, default=1000,
                    help="L-BFGS-B iterations of the shared GPy model (GPy's default 1000)")
     p.add_argument("--gpy-independent-iters", type=int, default=200,
                    help="iterations of each of the 6 single-output GPy models (0: skip)")
     p.add_argument("--skip-gpy", action="store_true")
+    p.add_argument("--gpy-from", type=Path, default=None,
+                   help="take GPy's results from an earlier run's JSON on the same rows"
+                   " (GPy's fit is deterministic) instead of rerunning GPy (~20 min CPU)")
+    p.add_argument("--recipe", choices=["conjugate", "adam"], default="adam",
+                   help="our training: Adam on everything (default: measured best at these"
+                   " sizes, its inducing points learnt) or the conjugate recipe")
+    p.add_argument("--hyper-inducing", type=int, default=HYPER_INDUCING,
+                   help="inducing points of the conjugate recipe's small model")
+    p.add_argument("--hyper-lr", type=float, default=CONJUGATE_LR,
+                   help="Adam's step for the conjugate recipe's small model")
+    p.add_argument("--no-readme", action="store_true", help="do not update the README")
     p.add_argument("--skip-latency", action="store_true")
     p.add_argument("--latency-only", action="store_true")
     p.add_argument("--latency-samples", type=int, default=2000)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--data-dir", type=Path, default=REPO / "data")
     args = p.parse_args()
+    if args.steps is None:
+        args.steps = 1500 if args.recipe == "adam" else 600
     torch.set_num_threads(1)
     result: dict[str, Any] = {"plant": "nominal"}
     with threadpool_limits(limits=1):
@@ -448,7 +592,7 @@ def main() -> None:
     print(write_result("gp" if full else "gp_partial", result))
     text = markdown(result)
     print(text)
-    if full:
+    if full and not args.no_readme:
         print(update_readme("gp", text))
 
 

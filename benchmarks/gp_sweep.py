@@ -1,7 +1,8 @@
 """The study's GP sweep in one command, scored on shuffled rows AND on new trajectories.
 
-    nice .venv/bin/python benchmarks/gp_sweep.py [--size 7000] [--steps 600]
-        [--trajectories 100] [--live-trajectories 100] [--datasets cartesian cartesian_oc]
+    nice .venv/bin/python benchmarks/gp_sweep.py [--size 70000] [--trajectories 1000]
+        [--variational conjugate|adam] [--hyper-steps 500] [--epochs 1] [--steps 600]
+        [--live-trajectories 100] [--datasets cartesian cartesian_oc] [--no-readme]
 
 For each dataset kind (gripper only, no payload, no noise, nominal plant; simulated into
 ``data/`` when missing):
@@ -14,8 +15,9 @@ For each dataset kind (gripper only, no payload, no noise, nominal plant; simula
 
 Ten effort models (q, qd, qdd -> effort) and ten wrench models (q, qdd, effort -> F/T) per
 dataset, model k on a random subsample of ``k * size / 10`` rows with 3 % as many inducing
-points (the study: size 70,000, so 7,000 ... 70,000 rows and 210 ... 2,100 inducing points;
-the default here is ten times smaller for a 2-core machine). Training follows the study's
+points (the study's sizes by default: 7,000 ... 70,000 rows of 1,000 trajectories and
+210 ... 2,100 inducing points; ``--size 7000 --trajectories 100`` is the tenth-size sweep
+of earlier runs). Training follows the study's
 protocol: the training file's rows are shuffled and split 80/20 (``PayloadDataModule(split=
 "shuffled_rows")``), the model trains on its subsample of the 80 %. Each model is then
 scored twice, with the same weights:
@@ -27,9 +29,13 @@ scored twice, with the same weights:
   no row of which was seen.
 
 Models are trained with :class:`~torch_payload.lightning.EffortGP` /
-:class:`~torch_payload.lightning.WrenchGP` under a Lightning ``Trainer`` (Adam at 0.1,
-batches of 256 rows, ``--steps`` steps; see gp.py for why), scored by the modules' own test
-step (fast-path means, metrics averaged over the six outputs as the study does).
+:class:`~torch_payload.lightning.WrenchGP` under a Lightning ``Trainer``: by default with
+``variational="conjugate"`` (per epoch ``--hyper-steps`` NGD + Adam steps of a small model
+of at most 256 inducing points learn the kernel, mean and noise, then q(u) and the noise of
+the full model are solved in closed form over all its rows; ``--epochs`` epochs), or with
+``--variational adam`` (Adam at 0.1, batches of 256 rows, ``--steps`` steps; see gp.py),
+scored by the modules' own test step (fast-path means, metrics averaged over the six
+outputs as the study does).
 
 Serial test (the study's Sec. 5.3): per dataset, the effort and wrench models with the best
 mean R^2 on the seed-2 trajectories are run in series (:class:`~torch_payload.lightning.
@@ -59,7 +65,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import update_readme, write_result
-from gp import BATCH_SIZE, LEARNING_RATE, REPO, ensure_dataset
+from gp import BATCH_SIZE, CONJUGATE_LR, CONJUGATE_NGD_LR, LEARNING_RATE, REPO, ensure_dataset
 
 from torch_payload.datasets import EFFORT_COLUMNS, WRENCH_COLUMNS
 from torch_payload.lightning import EffortGP, PayloadDataModule, SerialModule, WrenchGP
@@ -67,11 +73,16 @@ from torch_payload.lightning import EffortGP, PayloadDataModule, SerialModule, W
 MODELS = {"effort": (EffortGP, EFFORT_COLUMNS), "wrench": (WrenchGP, WRENCH_COLUMNS)}
 METRICS = ("mae", "mse", "rmse", "r2")
 STUDY_CSV = REPO.parent / "shared" / "reference" / "study_results.csv"
+#: The conjugate recipe's small model: at most this many inducing points (the study-size
+#: configs' hyper_inducing), and rows per closed-form batch (bounds memory only:
+#: 6 x 2,100 x 4,096 float64 kernel values = 413 MB at the largest model).
+HYPER_INDUCING = 256
+CONJUGATE_BATCH_ROWS = 4096
 
 
-def _trainer(max_steps: int) -> pl.Trainer:
+def _trainer(max_steps: int, max_epochs: int | None = None) -> pl.Trainer:
     return pl.Trainer(
-        accelerator="cpu", devices=1, max_steps=max_steps, logger=False,
+        accelerator="cpu", devices=1, max_steps=max_steps, max_epochs=max_epochs, logger=False,
         enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False,
         limit_val_batches=0, num_sanity_val_steps=0,
     )
@@ -109,12 +120,22 @@ def sweep_dataset(kind: str, args: argparse.Namespace) -> dict[str, Any]:
         for k in range(1, args.models + 1):
             n_rows = round(k * args.size / args.models)
             num_inducing = max(1, round(args.inducing_fraction * n_rows))
+            conjugate = args.variational == "conjugate"
             dm = PayloadDataModule(str(paths["train"]), features=model_kind,
                                    split="shuffled_rows", val_fraction=0.0, test_fraction=0.2,
-                                   subsample=n_rows, batch_size=BATCH_SIZE, seed=args.seed)
-            module = cls(num_inducing=num_inducing, lr=LEARNING_RATE, plot_trajectory=None,
-                         kmeans_seed=args.seed)
-            trainer = _trainer(args.steps)
+                                   subsample=n_rows, seed=args.seed,
+                                   batch_size=CONJUGATE_BATCH_ROWS if conjugate else BATCH_SIZE)
+            if conjugate:
+                module = cls(num_inducing=num_inducing, variational="conjugate",
+                             hyper_inducing=min(HYPER_INDUCING, num_inducing),
+                             hyper_steps=args.hyper_steps, lr=CONJUGATE_LR,
+                             ngd_lr=CONJUGATE_NGD_LR, plot_trajectory=None,
+                             kmeans_seed=args.seed)
+                trainer = _trainer(-1, args.epochs)
+            else:
+                module = cls(num_inducing=num_inducing, lr=LEARNING_RATE, plot_trajectory=None,
+                             kmeans_seed=args.seed)
+                trainer = _trainer(args.steps)
             t0 = time.perf_counter()
             trainer.fit(module, datamodule=dm)
             train_s = time.perf_counter() - t0
@@ -125,7 +146,9 @@ def sweep_dataset(kind: str, args: argparse.Namespace) -> dict[str, Any]:
             trainer.save_checkpoint(ckpt)
             row = {"dataset": kind, "model_kind": model_kind, "model": f"Model_{k}",
                    "subsample_rows": n_rows, "num_inducing": num_inducing,
-                   "steps": args.steps, "train_wall_s": train_s,
+                   "variational": args.variational,
+                   "steps": args.hyper_steps * args.epochs if conjugate else args.steps,
+                   "train_wall_s": train_s,
                    "shuffled_row_test": _scores(shuffled, "test_shuffled_rows", list(columns)),
                    "new_trajectories": _scores(new, "test", list(columns)),
                    "selection_trajectories": _scores(sel, "test", list(columns)),
@@ -193,13 +216,20 @@ def markdown(result: dict[str, Any]) -> str:
     study = read_study()
     a = result["args"]
     unit = {"effort": "N m", "wrench": "N, N m"}
+    if a.get("variational", "adam") == "conjugate":
+        how = (f"conjugate training ({a['epochs']} epoch(s): {a['hyper_steps']} NGD + Adam steps"
+               " of a small model, then q(u) and noise in closed form)")
+    else:
+        how = f"{a['steps']} Adam steps each"
+    study_like = (a["size"], a["trajectories"]) == (70000, 1000)
     lines = [
         f"{a['models']} models per dataset and kind on {a['size'] // a['models']:,} ..."
-        f" {a['size']:,} random training rows (inducing points 3 %), {a['steps']} Adam steps"
-        f" each; training files of {a['trajectories']} simulated trajectories, tests on"
+        f" {a['size']:,} random training rows (inducing points 3 %), {how};"
+        f" training files of {a['trajectories']} simulated trajectories, tests on"
         f" {a['live_trajectories']} new trajectories; gripper only, no noise, nominal plant."
-        " The study's models had ten times the rows (7,000 ... 70,000) from 1,000"
-        " trajectories; the study columns are its Model_k.",
+        + (" The study's sizes (7,000 ... 70,000 rows of 1,000 trajectories)." if study_like
+           else " The study's models had 7,000 ... 70,000 rows from 1,000 trajectories.")
+        + " The study columns are its Model_k.",
         "",
     ]
     for ds in result["datasets"]:
@@ -262,13 +292,20 @@ def markdown(result: dict[str, Any]) -> str:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("--size", type=int, default=7000,
-                   help="rows of the largest model; model k has k/10 of them (study: 70000)")
+    p.add_argument("--size", type=int, default=70000,
+                   help="rows of the largest model; model k has k/10 of them (the study's"
+                   " 70000)")
+    p.add_argument("--variational", choices=["conjugate", "adam"], default="conjugate",
+                   help="training: GPModule's variational option (default conjugate)")
+    p.add_argument("--hyper-steps", type=int, default=500,
+                   help="conjugate: small-model steps per epoch")
+    p.add_argument("--epochs", type=int, default=1, help="conjugate: epochs per model")
     p.add_argument("--models", type=int, default=10, help="models per dataset and kind")
     p.add_argument("--inducing-fraction", type=float, default=0.03)
-    p.add_argument("--steps", type=int, default=600, help="Adam steps per model")
+    p.add_argument("--steps", type=int, default=600, help="adam: Adam steps per model")
     p.add_argument("--datasets", nargs="+", default=["cartesian", "cartesian_oc"])
-    p.add_argument("--trajectories", type=int, default=100, help="training file")
+    p.add_argument("--trajectories", type=int, default=1000,
+                   help="training file (the study's 1000)")
     p.add_argument("--live-trajectories", type=int, default=100, help="new trajectories")
     p.add_argument("--val-trajectories", type=int, default=20,
                    help="new trajectories that pick the serial test's models")

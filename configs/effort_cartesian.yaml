@@ -2,7 +2,19 @@
 # on Cartesian paths without orientation change (the study's D_Cartesian):
 # 1,000 simulated trajectories (generated into data/cartesian.parquet when missing, a few
 # minutes), a random subsample of 70,000 training rows and 2,100 inducing points (3 % of
-# the rows, as in the study), RBF-ARD kernels, learned noise.
+# the rows, as in the study's Model_10), RBF-ARD kernels, learned noise.
+#
+# Training (model.variational: conjugate): each epoch 500 NGD + Adam steps teach a small
+# model (256 of the inducing points) the kernel, mean and noise; the full model takes them
+# and solves q(u) and the noise in closed form over all 70,000 rows. EarlyStopping ends the
+# run when the validation RMSE (hp_metric) stops falling. Measured here (2 shared cores):
+#   OMP_NUM_THREADS=1 torch-payload fit --config configs/effort_cartesian.yaml
+# 13.7 min wall (819 s, 794 s CPU; load average 1.5-4 from other work), 2 epochs of ~7 min
+# (data and k-means ~1 min, 500 small-model steps ~2 min, the closed form ~4 min);
+# validation trajectories' effort RMSE 1.059 -> 0.654 N m, R^2 0.972 -> 0.990, still falling
+# at the 2nd epoch (--trainer.max_epochs=4: ~7 min more an epoch; EarlyStopping ends it).
+# (Adam on the full model, the earlier recipe, took ~13 s a step: ~7.5 h for 30 epochs;
+# --model.init_args.variational=adam --trainer.max_epochs=30 still runs it.)
 #
 # Unlike the study, validation and test are on held-out *trajectories* (split: trajectory).
 # For the study's protocol (shuffled rows, labelled val_shuffled_rows/... in the logs) run
@@ -18,7 +30,7 @@ seed_everything: 0
 trainer:
   accelerator: auto
   devices: 1
-  max_epochs: 30
+  max_epochs: 2
   log_every_n_steps: 20
   logger:
     class_path: lightning.pytorch.loggers.TensorBoardLogger
@@ -37,11 +49,22 @@ trainer:
         save_top_k: 1
         save_last: true
         enable_version_counter: false  # a new fit overwrites last.ckpt: one stable path
+    - class_path: lightning.pytorch.callbacks.EarlyStopping
+      init_args:
+        monitor: hp_metric
+        mode: min
+        patience: 1  # an epoch costs minutes here: stop at the first that does not improve
+        min_delta: 0.0
 model:
   class_path: torch_payload.lightning.EffortGP
   init_args:
     num_inducing: 2100
-    lr: 0.01
+    variational: conjugate
+    hyper_inducing: 256
+    hyper_steps: 500
+    hyper_batch_size: 1024
+    lr: 0.05
+    ngd_lr: 0.1
     white_noise: true
 data:
   paths:

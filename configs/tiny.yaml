@@ -1,6 +1,8 @@
 # A seconds-long run for tests and smoke checks: 6 short simulated trajectories (generated
 # into data/tiny.parquet when missing), 16 inducing points, 2 epochs of 3 batches.
 #   torch-payload fit --config configs/tiny.yaml
+# Measured here (2 shared cores, load average 4.4, OMP_NUM_THREADS=1, data present):
+# 35 s wall, 13 s CPU, most of it Python's imports.
 seed_everything: 0
 trainer:
   accelerator: cpu

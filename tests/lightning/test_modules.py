@@ -65,3 +65,73 @@ def test_gp_refuses_data_of_another_robot(
     dm = PayloadDataModule(str(live_path), val_fraction=0.0, test_fraction=1.0)
     (result,) = make_trainer().test(model, datamodule=dm, verbose=False)
     assert result["test/effort_mae_Nm"] > 0
+
+
+def test_variational_option_and_old_flag() -> None:
+    assert EffortGP().variational == "adam" and EffortGP().automatic_optimization
+    old = EffortGP(num_inducing=16, natural_gradient=True)  # what older checkpoints name
+    assert old.variational == "natural" and old.hparams["variational"] == "natural"
+    conj = EffortGP(num_inducing=16, variational="conjugate", hyper_inducing=64)
+    assert conj.hyper_svgp is not None and conj.hyper_svgp.num_inducing == 16
+    assert not conj.automatic_optimization
+    with pytest.raises(ValueError, match=r"variational: expected one of \['adam', 'natural'"):
+        EffortGP(variational="lbfgs")
+    with pytest.raises(ValueError, match="natural_gradient: true asks for NGD"):
+        EffortGP(natural_gradient=True, variational="conjugate")
+    with pytest.raises(ValueError, match="hyper_steps: expected an int >= 1, got 0"):
+        EffortGP(variational="conjugate", hyper_steps=0)
+
+
+def test_conjugate_training_checkpoint_and_early_stopping(
+    tiny_path: Path, tmp_path: Path, make_trainer: Callable[..., pl.Trainer]
+) -> None:
+    """variational='conjugate' under Lightning: each epoch solves q(u) in closed form (the
+    ELBO of the solution is GPyTorch's ELBO on all rows), validation logs hp_metric, an
+    EarlyStopping on it ends the run, and the checkpoint reloads and predicts the same."""
+    from lightning.pytorch.callbacks import EarlyStopping, ModelCheckpoint
+
+    pl.seed_everything(0, verbose=False)
+    dm = PayloadDataModule(
+        str(tiny_path), subsample=600, batch_size=200, val_fraction=0.2, test_fraction=0.2
+    )
+    model = EffortGP(num_inducing=32, variational="conjugate", hyper_inducing=8,
+                     hyper_steps=30, lr=0.05, plot_trajectory=None)
+    stop = EarlyStopping(monitor="hp_metric", mode="min", patience=1)
+    ckpt = ModelCheckpoint(dirpath=tmp_path / "ckpt", save_last=True)
+    trainer = make_trainer(max_epochs=20, callbacks=[stop, ckpt], enable_checkpointing=True)
+    trainer.fit(model, datamodule=dm)
+    # no optimizer on the full model (Lightning's placeholder): its q(u) is solved
+    assert not any(isinstance(o, torch.optim.Adam | gpytorch.optim.NGD)
+                   for o in trainer.optimizers)
+    # the early stop came before max_epochs, on a real validation metric
+    assert stop.stopped_epoch > 0 and trainer.current_epoch < 20
+    assert torch.isfinite(trainer.callback_metrics["hp_metric"])
+    x, y = dm.train_arrays()
+    with torch.no_grad():
+        ours = float(model.gp.elbo(x, y, 600))
+    # the logged ELBO is that of the closed form, GPyTorch's ELBO on the same rows (float32
+    # model: 1e-3 relative)
+    assert ours == pytest.approx(float(trainer.callback_metrics["train/elbo"]), rel=1e-3, abs=1e-3)
+    loaded = EffortGP.load_from_checkpoint(tmp_path / "ckpt" / "last.ckpt")
+    assert loaded.variational == "conjugate"
+    mean, var = loaded.predict(x[:50])
+    ref_mean, ref_var = model.predict(x[:50])
+    torch.testing.assert_close(mean, ref_mean)
+    torch.testing.assert_close(var, ref_var)
+
+
+def test_natural_checkpoint_reloads_and_predicts(
+    tiny_path: Path, tmp_path: Path, make_trainer: Callable[..., pl.Trainer]
+) -> None:
+    """A model with the natural variational distribution saves, reloads and predicts."""
+    pl.seed_everything(0, verbose=False)
+    dm = PayloadDataModule(str(tiny_path), subsample=400, batch_size=200, val_fraction=0.2,
+                           test_fraction=0.2)
+    model = EffortGP(num_inducing=16, variational="natural", plot_trajectory=None)
+    trainer = make_trainer(max_steps=3, limit_val_batches=0)
+    trainer.fit(model, datamodule=dm)
+    trainer.save_checkpoint(tmp_path / "natural.ckpt")
+    loaded = EffortGP.load_from_checkpoint(tmp_path / "natural.ckpt")
+    assert loaded.variational == "natural" and loaded.gp.svgp.natural_gradient
+    x, _ = dm.train_arrays()
+    torch.testing.assert_close(loaded.predict(x[:20])[0], model.predict(x[:20])[0])

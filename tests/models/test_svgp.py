@@ -209,3 +209,105 @@ def test_kmeans_centres_cover_the_data() -> None:
     d = torch.cdist(centres, z).min(1).values
     assert bool((d < 0.1).all()), d
     assert math.isfinite(float(z.sum()))
+
+
+# ---------------------------------------------------------------------- closed-form q(u)
+
+
+def _conjugate_solve(model: MultitaskSVGP, x: torch.Tensor, y: torch.Tensor,
+                     chunk: int) -> float:
+    stats = None
+    for i in range(0, x.shape[0], chunk):
+        s = model.conjugate_statistics(x[i : i + chunk], y[i : i + chunk])
+        stats = s if stats is None else stats.add_(s)
+    assert stats is not None and stats.rows == x.shape[0]
+    return model.conjugate_update(stats, x.shape[0])
+
+
+@pytest.mark.parametrize("natural", [False, True])
+def test_conjugate_update_is_the_elbo_optimum_of_q(natural: bool) -> None:
+    """The closed-form q(u) (and noise) is a stationary point of GPyTorch's own ELBO: its
+    returned ELBO is GPyTorch's to float64 rounding, no gradient step on q(u) or on the
+    noise raises it, and Adam on q(u) from the prior's q never gets above it."""
+    torch.manual_seed(0)
+    x, y, _ = _sin_data(400, 3)
+    model = MultitaskSVGP(20, 2, 2, natural_gradient=natural).double()
+    model.init_inducing_points(x)
+    # summed in chunks of 64 rows: the sums do not depend on the batching
+    elbo = _conjugate_solve(model, x, y, chunk=64)
+    model.train()
+    ours = model.elbo(x, y, num_data=400)
+    # 1e-8: float64 sums over 400 rows of O(1) terms, through two triangular solves
+    assert float(ours.detach()) == pytest.approx(elbo, abs=1e-8)
+    params = [*model.variational_parameters(), model.likelihood.raw_task_noises]
+    grads = torch.autograd.grad(ours, params)
+    # per row ELBO; a stationary point to the solver's tolerance (noise rtol 1e-6)
+    assert max(float(g.abs().max()) for g in grads) < 1e-4
+    # the same model trained the usual way (Adam on everything but the kernel) stays below
+    other = MultitaskSVGP(20, 2, 2, natural_gradient=natural).double()
+    other.load_state_dict(model.state_dict())
+    other.base_strategy.variational_params_initialized.fill_(0)
+    _train_q_only(other, x, y, steps=300)
+    assert float(other.elbo(x, y, num_data=400)) <= float(ours) + 1e-6
+
+
+def _train_q_only(model: MultitaskSVGP, x: torch.Tensor, y: torch.Tensor, steps: int) -> None:
+    model.train()
+    if model.natural_gradient:
+        import gpytorch
+
+        opts: list[torch.optim.Optimizer] = [
+            gpytorch.optim.NGD(model.variational_parameters(), num_data=x.shape[0], lr=0.5),
+            torch.optim.Adam([model.likelihood.raw_task_noises], lr=0.05)]
+    else:
+        opts = [torch.optim.Adam([*model.variational_parameters(),
+                                  model.likelihood.raw_task_noises], lr=0.05)]
+    for _ in range(steps):
+        for o in opts:
+            o.zero_grad()
+        (-model.elbo(x, y, num_data=x.shape[0])).backward()
+        for o in opts:
+            o.step()
+
+
+def test_conjugate_reaches_adams_fit_in_one_pass() -> None:
+    """Small model's hyperparameters + one closed-form pass give the held-out RMSE of a
+    model trained 300 Adam steps end to end (within 10 %, a margin for the different
+    inducing points: k-means vs learned), in far fewer gradient steps on the big model
+    (none)."""
+    torch.manual_seed(0)
+    x, y, _ = _sin_data(600, 4)
+    xt, _, ft = _sin_data(300, 5)
+    adam = MultitaskSVGP(40, 2, 2).double()
+    adam.init_inducing_points(x)
+    _train(adam, x, y, steps=300, lr=0.05)
+    rmse_adam = float((adam.predict(xt, observation_noise=False)[0] - ft).pow(2).mean().sqrt())
+
+    small = MultitaskSVGP(10, 2, 2, natural_gradient=True).double()
+    small.init_inducing_points(x)
+    small.fit_minibatch(x, y, steps=300, batch_size=600, lr=0.05, ngd_lr=0.5)
+    big = MultitaskSVGP(40, 2, 2).double()
+    big.init_inducing_points(x)
+    big.copy_hyperparameters_(small)
+    torch.testing.assert_close(big.covar_module.base_kernel.lengthscale,
+                               small.covar_module.base_kernel.lengthscale)
+    _conjugate_solve(big, x, y, chunk=200)
+    rmse = float((big.predict(xt, observation_noise=False)[0] - ft).pow(2).mean().sqrt())
+    assert rmse < 1.1 * rmse_adam, (rmse, rmse_adam)
+    # and the fast predictor reads the solved q(u) as GPyTorch does
+    mean, var = big.precompute().predict(xt)
+    ref_mean, ref_var = big.predict(xt)
+    torch.testing.assert_close(mean, ref_mean, rtol=1e-8, atol=1e-8)
+    torch.testing.assert_close(var, ref_var, rtol=1e-6, atol=1e-8)
+
+
+def test_conjugate_refusals() -> None:
+    model = MultitaskSVGP(8, 2, 2).double()
+    x, y, _ = _sin_data(20, 0)
+    stats = model.conjugate_statistics(x, y)
+    with pytest.raises(ValueError, match="num_data >= 1"):
+        model.conjugate_update(stats, 0)
+    with pytest.raises(ValueError, match=r"x: expected"):
+        model.conjugate_statistics(x[:, :1], y)
+    with pytest.raises(ValueError, match="expected a model of 2 inputs and 2 outputs"):
+        model.copy_hyperparameters_(MultitaskSVGP(8, 3, 2))

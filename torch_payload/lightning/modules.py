@@ -76,8 +76,12 @@ from torch_payload.models import (
     resolve_features,
 )
 from torch_payload.models._settings import DEFAULT_NOISE_FLOOR
+from torch_payload.models.svgp import ConjugateStatistics, MultitaskSVGP
 
-__all__ = ["EffortGP", "GPModule", "WrenchGP"]
+__all__ = ["VARIATIONAL_MODES", "EffortGP", "GPModule", "WrenchGP"]
+
+#: The training means of :class:`GPModule` (its ``variational`` argument).
+VARIATIONAL_MODES = ("adam", "natural", "conjugate")
 
 
 def _data_module(module: pl.LightningModule) -> PayloadDataModule | None:
@@ -123,13 +127,35 @@ class GPModule(pl.LightningModule):
         input_dim, num_tasks: sizes; derived from ``features`` and checked against it when
             given (they are stored so that a checkpoint states its shapes).
         lr: Adam learning rate (all parameters; with ``natural_gradient`` the
-            hyperparameters only).
+            hyperparameters only; with ``variational="conjugate"`` the small model's).
         white_noise, noise_floor, learn_inducing, lengthscale_init: see
             :class:`~torch_payload.models.MultitaskSVGP`.
         natural_gradient: train q(u) with natural gradients (``gpytorch.optim.NGD``, step
-            ``ngd_lr``) and the rest with Adam; manual optimization.
+            ``ngd_lr``) and the rest with Adam; manual optimization. The same as
+            ``variational="natural"`` (kept for the checkpoints that name it).
         ngd_lr: NGD step size (0.1 is GPyTorch's example value; 1.0 is the exact
             conjugate step for a full batch).
+        variational: how q(u) and the hyperparameters are trained:
+
+            - ``"adam"`` (the default unless ``natural_gradient``): Adam on everything, on
+              the mini-batch ELBO;
+            - ``"natural"``: NGD on q(u), Adam on the rest (``natural_gradient=True``);
+            - ``"conjugate"``: each epoch, first ``hyper_steps`` NGD + Adam steps on a small
+              model (``hyper_inducing`` of the k-means inducing points, batches of
+              ``hyper_batch_size`` rows) that learns the kernel, mean and noise cheaply; those are
+              copied into the full model, whose training batches are then only summed
+              (:meth:`~torch_payload.models.MultitaskSVGP.conjugate_statistics`) and at the
+              epoch's last batch q(u) and the noise are solved in closed form
+              (:meth:`~torch_payload.models.MultitaskSVGP.conjugate_update`). The full
+              model's inducing points stay at their k-means places. Epochs go on until
+              ``max_epochs`` or an ``EarlyStopping`` on ``hp_metric`` stops them.
+        hyper_inducing: inducing points per output of the small model (``"conjugate"``;
+            at most ``num_inducing``, of which they are a random subset).
+        hyper_steps: its optimizer steps per epoch (``"conjugate"``).
+        hyper_batch_size: its rows per step (``"conjugate"``; the full model's pass uses
+            the data module's batches, which only bound its memory). Measured on the
+            study's Model_10 (effort, 70,000 rows): 500 steps of 1,024 rows gave a
+            validation RMSE of 1.06 N m after one epoch, 200 steps of 256 rows 1.81.
         kmeans_seed: seed of the k-means initialisation of the inducing points.
         plot_trajectory: index of the validation trajectory plotted to TensorBoard each
             validation epoch (``None``: no figure).
@@ -165,9 +191,30 @@ class GPModule(pl.LightningModule):
         plot_trajectory: int | None = 0,
         prior: str = "none",
         urdf: str | None = None,
+        variational: str | None = None,
+        hyper_inducing: int = 256,
+        hyper_steps: int = 500,
+        hyper_batch_size: int = 1024,
     ) -> None:
         super().__init__()
         self.save_hyperparameters()
+        if variational is None:
+            variational = "natural" if natural_gradient else "adam"
+        if variational not in VARIATIONAL_MODES:
+            raise ValueError(
+                f"variational: expected one of {list(VARIATIONAL_MODES)}, got {variational!r}"
+            )
+        if natural_gradient and variational != "natural":
+            raise ValueError(
+                f"natural_gradient: true asks for NGD, but variational={variational!r};"
+                f" give one of them (variational: natural)"
+            )
+        for name, value in (("hyper_inducing", hyper_inducing), ("hyper_steps", hyper_steps),
+                            ("hyper_batch_size", hyper_batch_size)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name}: expected an int >= 1, got {value!r}")
+        self.variational = variational
+        self.hparams["variational"] = variational
         spec = features if features is not None else self.default_features
         if spec is None:
             raise ValueError(
@@ -193,13 +240,24 @@ class GPModule(pl.LightningModule):
         # loading a checkpoint never needs the URDF file.
         self.gp = GPPredictor(
             fs, num_inducing, white_noise=white_noise, noise_floor=noise_floor,
-            natural_gradient=natural_gradient, learn_inducing=learn_inducing,
+            natural_gradient=variational == "natural", learn_inducing=learn_inducing,
             lengthscale_init=lengthscale_init, prior=prior,
         )
+        #: the small model of ``variational="conjugate"`` (its state is saved, so that a
+        #: resumed run goes on from it); ``None`` otherwise.
+        self.hyper_svgp: MultitaskSVGP | None = None
+        if variational == "conjugate":
+            # a subset of the full model's points: at most all of them
+            self.hyper_svgp = MultitaskSVGP(
+                min(hyper_inducing, num_inducing), fs.input_dim, fs.num_tasks,
+                white_noise=white_noise, noise_floor=noise_floor, natural_gradient=True,
+                learn_inducing=learn_inducing, lengthscale_init=lengthscale_init,
+            )
+        self._stats: ConjugateStatistics | None = None
         self.register_buffer("num_data", torch.tensor(0, dtype=torch.long))
         self.robot_hash: str | None = None
         self.data_summary: dict[str, Any] = {}
-        self.automatic_optimization = not natural_gradient
+        self.automatic_optimization = variational == "adam"
         self._acc: RegressionAccumulator | None = None
         self._plot: dict[str, Any] | None = None
         self._hparams_logged = False
@@ -240,6 +298,17 @@ class GPModule(pl.LightningModule):
             if not self.gp.fitted:
                 x, y = dm.train_arrays()
                 self.gp.initialize(x, y, seed=int(self.hparams["kmeans_seed"]))
+                if self.hyper_svgp is not None:
+                    self._init_hyper_svgp()
+
+    @torch.no_grad()
+    def _init_hyper_svgp(self) -> None:
+        """Start the small model at a random subset of the full model's k-means centres."""
+        assert self.hyper_svgp is not None
+        g = torch.Generator().manual_seed(int(self.hparams["kmeans_seed"]))
+        z = self.gp.svgp.inducing_points.detach()
+        pick = torch.randperm(z.shape[-2], generator=g)[: self.hyper_svgp.num_inducing]
+        self.hyper_svgp.inducing_points.copy_(z[:, pick].to(self.hyper_svgp.inducing_points))
 
     def _build_prior(self, dm: PayloadDataModule) -> None:
         """Build the rigid-body prior from ``hparams.urdf`` (or the data module's robot) along
@@ -291,6 +360,8 @@ class GPModule(pl.LightningModule):
 
     def configure_optimizers(self) -> Any:
         lr = float(self.hparams["lr"])
+        if self.variational == "conjugate":
+            return None  # the small model's optimizers live in its own loop
         if self.automatic_optimization:
             return torch.optim.Adam(self.gp.parameters(), lr=lr)
         import gpytorch
@@ -307,9 +378,12 @@ class GPModule(pl.LightningModule):
         dm = _data_module(self)
         return dm.stage_prefix(stage) if dm is not None else stage
 
-    def _shared_step(self, batch: Any, stage: str) -> torch.Tensor | None:
+    def _shared_step(self, batch: Any, stage: str, batch_idx: int = 0) -> torch.Tensor | None:
         """Training: the negative ELBO of a row batch. Validation/test: one trajectory's
         metrics (physical units) accumulated, the plotted trajectory's variance kept."""
+        if stage == "train" and self.variational == "conjugate":
+            self._conjugate_step(batch, batch_idx)
+            return None
         if stage == "train":
             x, y = batch
             elbo = self.gp.elbo(x, y, int(self.num_data))
@@ -322,6 +396,10 @@ class GPModule(pl.LightningModule):
                 self.manual_backward(loss)
                 for opt in optimizers:
                     opt.step()
+                # GPyTorch memoises q(u) during the forward; a natural distribution's memo
+                # holds values computed before this step, which a fast predictor built now
+                # (in train mode) would read. Drop it.
+                self.gp.svgp.base_strategy._clear_cache()
             self.log("train/elbo", elbo.detach(), prog_bar=True, on_step=True, on_epoch=True,
                      batch_size=int(x.shape[0]))
             return loss
@@ -331,8 +409,60 @@ class GPModule(pl.LightningModule):
         self._acc.update(mean, y)
         return None
 
+    def on_train_epoch_start(self) -> None:
+        """``"conjugate"``: train the small model's hyperparameters ``hyper_steps`` steps on
+        the training rows and copy them into the full model; start new sums."""
+        if self.variational != "conjugate":
+            return
+        assert self.hyper_svgp is not None
+        dm = _data_module(self)
+        if dm is None:
+            raise RuntimeError(
+                f"{type(self).__name__}: variational='conjugate' trains on a"
+                f" PayloadDataModule's training rows"
+            )
+        x, y = dm.train_arrays()
+        xs, ys = self.gp.standardize(x.to(self.device), y.to(self.device))
+        assert ys is not None
+        with torch.enable_grad():
+            trace = self.hyper_svgp.fit_minibatch(
+                xs, ys, steps=int(self.hparams["hyper_steps"]),
+                batch_size=int(self.hparams.get("hyper_batch_size", 1024)),
+                lr=float(self.hparams["lr"]), ngd_lr=float(self.hparams["ngd_lr"]),
+                seed=int(self.hparams["kmeans_seed"]) + self.current_epoch,
+            )
+        self.gp.svgp.copy_hyperparameters_(self.hyper_svgp)
+        self.log("train/hyper_elbo", trace[-1], on_step=False, on_epoch=True)
+        self._stats = None
+
+    def _conjugate_step(self, batch: Any, batch_idx: int) -> None:
+        """Sum the batch's statistics; at the epoch's last batch solve q(u) and the noise
+        (from the rows summed so far, scaled to ``num_data``: ``limit_train_batches`` works)."""
+        x, y = batch
+        xs, ys = self.gp.standardize(x, y)
+        assert ys is not None
+        stats = self.gp.svgp.conjugate_statistics(xs, ys)
+        self._stats = stats if self._stats is None else self._stats.add_(stats)
+        self._count_step()
+        if batch_idx + 1 < self.trainer.num_training_batches:
+            return
+        elbo = self.gp.svgp.conjugate_update(self._stats, int(self.num_data))
+        self._stats = None
+        self.log("train/elbo", elbo, prog_bar=True, on_step=True, on_epoch=False,
+                 batch_size=int(x.shape[0]))
+
+    def _count_step(self) -> None:
+        """Count a conjugate batch as a training step. Without an optimizer step Lightning's
+        ``global_step`` (manual optimization: its optimizer-step counter) stays 0, and then
+        ``ModelCheckpoint`` skips every top-k save, ``max_steps`` never ends and the logs of
+        all epochs land on step 0. Lightning has no public way to count a step that is not
+        an optimizer's; the counter is its fit loop's (stable since 2.0)."""
+        progress = self.trainer.fit_loop.epoch_loop.manual_optimization.optim_step_progress
+        progress.increment_ready()
+        progress.increment_completed()
+
     def training_step(self, batch: Any, batch_idx: int) -> torch.Tensor | None:
-        loss = self._shared_step(batch, "train")
+        loss = self._shared_step(batch, "train", batch_idx)
         return loss if self.automatic_optimization else None
 
     def _eval_epoch_start(self) -> None:

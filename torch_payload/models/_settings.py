@@ -13,6 +13,8 @@ from types import MappingProxyType
 from typing import Final
 
 __all__ = [
+    "CONJUGATE_NOISE_ITERATIONS",
+    "CONJUGATE_NOISE_RTOL",
     "DEFAULT_NOISE_FLOOR",
     "INPUT_STD_FLOOR",
     "KMEANS_BATCH_SIZE",
@@ -55,3 +57,10 @@ KMEANS_BATCH_SIZE: Final = 4096
 #: Rows per chunk in batched prediction through GPyTorch: a chunk costs rows x
 #: num_inducing x num_tasks kernel entries (4,096 x 2,100 x 6 floats = 200 MB in float32).
 PREDICT_CHUNK_ROWS: Final = 4096
+
+#: The closed-form q(u) update (:meth:`MultitaskSVGP.conjugate_update`) iterates the noise
+#: to its optimum, each iteration O(M) per output (EM: it never lowers the ELBO). From a
+#: start 10x off the fixed point, 50-100 iterations bring it within 1e-6 when the noise
+#: dominates the residual; the cap only bounds a slow tail.
+CONJUGATE_NOISE_ITERATIONS: Final = 500
+CONJUGATE_NOISE_RTOL: Final = 1e-6

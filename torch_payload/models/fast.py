@@ -237,6 +237,11 @@ class FastSVGP(nn.Module):
         kzz = model.covar_module(z_model).to_dense().detach()
         kzz = kzz + jitter * torch.eye(M, dtype=kzz.dtype, device=kzz.device)
         chol = psd_safe_cholesky(kzz.to(torch.float64))  # (T, M, M) lower
+        # a natural-gradient step leaves the strategy's cached q(u) stale in train mode:
+        # read the distribution afresh
+        clear = getattr(strategy, "_clear_cache", None)
+        if callable(clear):
+            clear()
         q = strategy.variational_distribution
         m = q.mean.detach().to(torch.float64)  # (T, M) whitened mean
         S = q.covariance_matrix.detach().to(torch.float64)  # (T, M, M) whitened covariance

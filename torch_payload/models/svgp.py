@@ -13,6 +13,17 @@ with :math:`q(u_t) = \mathcal N(L_t m_t, L_t S_t L_t^T)` over :math:`u_t = f_t(Z
 whitened form (:math:`L_t L_t^T = K_{Z_t Z_t}`), trained on the ELBO (Hensman et al. 2015).
 This is the study's sparse GP (its eq. (16)-(18)) with learned inducing points.
 
+Three ways to train it: Adam on everything (:meth:`MultitaskSVGP.fit_minibatch` or
+Lightning's loop), natural gradients on q(u) with Adam on the rest (``natural_gradient``),
+or q(u) and the noise in closed form for the current kernel
+(:meth:`MultitaskSVGP.conjugate_statistics` summed over the rows, then
+:meth:`MultitaskSVGP.conjugate_update`), the kernel having been learnt by a small model
+(:meth:`MultitaskSVGP.copy_hyperparameters_`). The last is what makes the study's largest
+model (2,100 inducing points, 70,000 rows) train in minutes on a CPU: a gradient step at
+M = 2,100 costs O(T M^3) for the Cholesky factor of K_ZZ and its backward pass (13-25 s
+measured on one core), the closed form one pass of O(T M^2 N) matrix products and one
+eigendecomposition per output.
+
 Why independent outputs and not a linear model of coregionalisation (LMC): the six efforts
 (or the six F/T values) are different physical quantities that depend on the inputs in
 different ways (a wrist effort hardly depends on the shoulder's acceleration); separate
@@ -41,9 +52,12 @@ from gpytorch.variational import (
     NaturalVariationalDistribution,
     VariationalStrategy,
 )
+from linear_operator.utils.cholesky import psd_safe_cholesky
 
 from torch_payload._validation import check_shape
 from torch_payload.models._settings import (
+    CONJUGATE_NOISE_ITERATIONS,
+    CONJUGATE_NOISE_RTOL,
     DEFAULT_NOISE_FLOOR,
     KMEANS_BATCH_SIZE,
     KMEANS_MAX_ROWS,
@@ -53,7 +67,7 @@ from torch_payload.models._settings import (
 if TYPE_CHECKING:
     from torch_payload.models.fast import FastSVGP
 
-__all__ = ["MultitaskSVGP", "kmeans_inducing_points"]
+__all__ = ["ConjugateStatistics", "MultitaskSVGP", "kmeans_inducing_points"]
 
 
 def kmeans_inducing_points(
@@ -98,6 +112,35 @@ def kmeans_inducing_points(
     )
     km.fit(data)
     return torch.as_tensor(km.cluster_centers_, dtype=x.dtype)
+
+
+class ConjugateStatistics:
+    r"""Sums over training rows that fix the optimal :math:`q(u)` of a Gaussian likelihood.
+
+    Per output t (float64, standardized units, :math:`r = y - c_t` the target less the
+    constant mean):
+
+    .. math::
+
+        C_t = \sum_n k_{Z_t}(x_n) k_{Z_t}(x_n)^T, \quad
+        g_t = \sum_n k_{Z_t}(x_n)\, r_{nt}, \quad
+        h_t = \sum_n r_{nt}^2
+
+    Attributes:
+        kk: ``(T, M, M)`` :math:`C`; ky: ``(T, M)`` :math:`g`; yy: ``(T,)`` :math:`h`;
+        rows: rows summed.
+    """
+
+    def __init__(self, kk: torch.Tensor, ky: torch.Tensor, yy: torch.Tensor, rows: int) -> None:
+        self.kk, self.ky, self.yy, self.rows = kk, ky, yy, int(rows)
+
+    def add_(self, other: ConjugateStatistics) -> ConjugateStatistics:
+        """Add ``other``'s sums in place (another batch of rows); returns ``self``."""
+        self.kk += other.kk
+        self.ky += other.ky
+        self.yy += other.yy
+        self.rows += other.rows
+        return self
 
 
 class MultitaskSVGP(gpytorch.models.ApproximateGP):
@@ -235,6 +278,208 @@ class MultitaskSVGP(gpytorch.models.ApproximateGP):
         when the variational ones are trained by NGD)."""
         var = {id(p) for p in self.variational_parameters()}
         return [p for p in self.parameters() if id(p) not in var]
+
+    @torch.no_grad()
+    def copy_hyperparameters_(self, other: MultitaskSVGP) -> None:
+        """Take ``other``'s kernel (length-scales, outputscale), constant mean and noise.
+
+        ``other`` may have another number of inducing points (a smaller model that learnt
+        the hyperparameters cheaply); inputs and outputs must match. The inducing points
+        and q(u) are left as they are (solve q(u) afterwards: :meth:`conjugate_update`).
+        """
+        if (other.input_dim, other.num_tasks) != (self.input_dim, self.num_tasks):
+            raise ValueError(
+                f"other: expected a model of {self.input_dim} inputs and {self.num_tasks}"
+                f" outputs, got {other.input_dim} and {other.num_tasks}"
+            )
+        ours, theirs = self.covar_module, other.covar_module
+        ours.raw_outputscale.copy_(theirs.raw_outputscale)
+        ours.base_kernel.raw_lengthscale.copy_(theirs.base_kernel.raw_lengthscale)
+        self.mean_module.constant.copy_(other.mean_module.constant)
+        if self.white_noise:
+            self.likelihood.task_noises = other.likelihood.task_noises.clamp_min(
+                float(self.likelihood.raw_task_noises_constraint.lower_bound) * (1 + 1e-6))
+
+    @torch.no_grad()
+    def conjugate_statistics(self, x: torch.Tensor, y: torch.Tensor) -> ConjugateStatistics:
+        """The sums of :class:`ConjugateStatistics` over the rows of a batch.
+
+        Args:
+            x: ``(B, D)`` standardized inputs; y: ``(B, T)`` standardized targets.
+
+        Cost O(T M^2 B) (float64 matrix products; the kernel in the model's dtype, as
+        GPyTorch computes it), memory T M B kernel values.
+        """
+        check_shape("x", x, (self.input_dim,))
+        check_shape("y", y, (self.num_tasks,))
+        z = self.inducing_points.detach()
+        xb = x.to(z).unsqueeze(0).expand(self.num_tasks, *x.shape)
+        kzx = self.covar_module(z, xb).to_dense().detach().to(torch.float64)  # (T, M, B)
+        constant = self.mean_module.constant.detach().to(torch.float64).reshape(-1, 1)
+        r = y.detach().to(kzx).mT - constant  # (T, B)
+        return ConjugateStatistics(kzx @ kzx.mT, (kzx @ r.unsqueeze(-1)).squeeze(-1),
+                                   r.pow(2).sum(-1), x.shape[0])
+
+    @torch.no_grad()
+    def conjugate_update(
+        self,
+        stats: ConjugateStatistics,
+        num_data: int,
+        *,
+        iterations: int = CONJUGATE_NOISE_ITERATIONS,
+        rtol: float = CONJUGATE_NOISE_RTOL,
+    ) -> float:
+        r"""Set q(u) (and the noise, when learnt) to their optimum for the current kernel.
+
+        With a Gaussian likelihood the ELBO's optimal whitened :math:`q(v) = \mathcal N(m, S)`
+        for fixed kernel, inducing points and noise :math:`\sigma^2` is closed-form (the
+        natural-gradient step of size 1 on the full data; Hensman et al. 2013, Titsias
+        2009). With :math:`A = L^{-1} K_{ZX}` (:math:`L L^T = K_{ZZ}`),
+        :math:`\Phi = A A^T = L^{-1} C L^{-T}` and :math:`b = A r = L^{-1} g`:
+
+        .. math::
+
+            S = (I + \Phi / \sigma^2)^{-1}, \qquad m = S b / \sigma^2 .
+
+        In the eigenbasis :math:`\Phi = Q \Lambda Q^T` everything is diagonal, so the noise
+        is then iterated to its optimum given q (EM: :math:`\sigma^2 \leftarrow \frac1N
+        \sum_n E_q[(y_n - f_n)^2]`, each iteration O(M)), q following it, until the
+        noise changes by less than ``rtol``.
+
+        Args:
+            stats: the sums over the training rows (or a random part of them: scaled by
+                ``num_data / stats.rows``).
+            num_data: training rows N.
+            iterations: most noise iterations; rtol: their relative tolerance.
+
+        Returns:
+            the ELBO per data point at the solution (summed over outputs, as
+            :meth:`elbo`).
+        """
+        if stats.rows < 1 or num_data < 1:
+            raise ValueError(
+                f"stats: expected sums over >= 1 rows and num_data >= 1, got {stats.rows}"
+                f" and {num_data}"
+            )
+        f64 = torch.float64
+        n = float(num_data)
+        w = n / stats.rows
+        kk, ky, yy = stats.kk * w, stats.ky * w, stats.yy * w
+        strategy = self.base_strategy
+        z = self.inducing_points.detach()
+        jitter = float(strategy.jitter_val)
+        kzz = self.covar_module(z).to_dense().detach()
+        kzz = kzz + jitter * torch.eye(self.num_inducing, dtype=kzz.dtype, device=kzz.device)
+        chol = psd_safe_cholesky(kzz.to(f64))  # as GPyTorch factors it (model dtype, jitter)
+        half = torch.linalg.solve_triangular(chol, kk, upper=False)
+        phi = torch.linalg.solve_triangular(chol, half.mT, upper=False)
+        phi = 0.5 * (phi + phi.mT)
+        b = torch.linalg.solve_triangular(chol, ky.unsqueeze(-1), upper=False).squeeze(-1)
+        lam, q = torch.linalg.eigh(phi)
+        lam = lam.clamp_min(0.0)
+        bt2 = (q.mT @ b.unsqueeze(-1)).squeeze(-1).pow(2)
+        prior_var = self.covar_module.outputscale.detach().to(f64).reshape(-1) + jitter
+        tr_phi = lam.sum(-1)
+        sigma2 = self.likelihood.task_noises.detach().to(f64).reshape(-1).clone()
+        floor = float(self.likelihood.raw_task_noises_constraint.lower_bound) * (1 + 1e-6)
+
+        def expected_sq(s2: torch.Tensor) -> torch.Tensor:
+            d = s2.unsqueeze(-1) + lam
+            fit = yy - 2 * (bt2 / d).sum(-1) + (lam * bt2 / d.pow(2)).sum(-1)
+            return fit + n * prior_var - tr_phi + (lam * s2.unsqueeze(-1) / d).sum(-1)
+
+        if self.white_noise:
+            for _ in range(iterations):
+                new = (expected_sq(sigma2) / n).clamp_min(floor)
+                done = bool(((new - sigma2).abs() <= rtol * sigma2).all())
+                sigma2 = new
+                if done:
+                    break
+        d = sigma2.unsqueeze(-1) + lam  # (T, M)
+        m = (q @ ((q.mT @ b.unsqueeze(-1)).squeeze(-1) / d).unsqueeze(-1)).squeeze(-1)
+        shrink = sigma2.unsqueeze(-1) / d  # eigenvalues of S
+        cov = (q * shrink.unsqueeze(-2)) @ q.mT
+        cov = 0.5 * (cov + cov.mT)
+        self._set_variational(m, cov, sigma2, phi, b)
+        if self.white_noise:
+            self.likelihood.task_noises = sigma2.to(self.likelihood.raw_task_noises)
+        kl = 0.5 * (shrink.sum(-1) + (bt2 / d.pow(2)).sum(-1) - self.num_inducing
+                    - shrink.log().sum(-1))
+        loglik = -0.5 * n * torch.log(2 * math.pi * sigma2) - expected_sq(sigma2) / (2 * sigma2)
+        return float((loglik - kl).sum() / n)
+
+    def _set_variational(self, m: torch.Tensor, cov: torch.Tensor, sigma2: torch.Tensor,
+                         phi: torch.Tensor, b: torch.Tensor) -> None:
+        """Write the whitened q(v) = N(m, cov) into the variational distribution."""
+        dist = self.base_strategy._variational_distribution
+        if isinstance(dist, CholeskyVariationalDistribution):
+            dist.variational_mean.copy_(m.to(dist.variational_mean))
+            dist.chol_variational_covar.copy_(psd_safe_cholesky(cov).to(dist.variational_mean))
+        elif isinstance(dist, NaturalVariationalDistribution):
+            # natural parameters: S^-1 m = b / sigma^2, -S^-1 / 2 = -(I + Phi / sigma^2) / 2
+            eye = torch.eye(self.num_inducing, dtype=phi.dtype, device=phi.device)
+            s2 = sigma2.reshape(-1, 1)
+            dist.natural_vec.copy_((b / s2).to(dist.natural_vec))
+            dist.natural_mat.copy_((-0.5 * (eye + phi / s2.unsqueeze(-1))).to(dist.natural_mat))
+        else:  # pragma: no cover - the constructor makes one of the two
+            raise TypeError(f"conjugate_update: unsupported {type(dist).__name__}")
+        self.base_strategy.variational_params_initialized.fill_(1)
+        was_training = self.training  # drop GPyTorch's cached factors
+        self.train()
+        self.train(was_training)
+
+    def fit_minibatch(
+        self,
+        x: torch.Tensor,
+        y: torch.Tensor,
+        *,
+        steps: int,
+        batch_size: int = 1024,
+        lr: float = 0.05,
+        ngd_lr: float = 0.1,
+        seed: int = 0,
+    ) -> list[float]:
+        """Train on the mini-batch ELBO: NGD on q(u) (a natural-gradient model) and Adam on
+        the rest, or Adam on everything. A plain loop, for a quick fit outside Lightning
+        (e.g. the hyperparameters of a small model, :meth:`copy_hyperparameters_`).
+
+        Args:
+            x: ``(N, D)``, y: ``(N, T)`` standardized rows; steps: optimizer steps;
+            batch_size: rows per step (reshuffled each pass); lr: Adam's step;
+            ngd_lr: NGD's step; seed: the row order.
+
+        Returns:
+            the ELBO per data point of each step's batch.
+        """
+        check_shape("x", x, (self.input_dim,))
+        check_shape("y", y, (self.num_tasks,))
+        n = x.shape[0]
+        batch_size = min(batch_size, n)
+        if self.natural_gradient:
+            opts: list[torch.optim.Optimizer] = [
+                gpytorch.optim.NGD(self.variational_parameters(), num_data=n, lr=ngd_lr),
+                torch.optim.Adam(self.hyperparameters(), lr=lr)]
+        else:
+            opts = [torch.optim.Adam(self.parameters(), lr=lr)]
+        g = torch.Generator().manual_seed(seed)
+        order, pos = torch.randperm(n, generator=g), 0
+        trace: list[float] = []
+        self.train()
+        for _ in range(steps):
+            if pos + batch_size > n:
+                order, pos = torch.randperm(n, generator=g), 0
+            idx = order[pos : pos + batch_size]
+            pos += batch_size
+            for opt in opts:
+                opt.zero_grad(set_to_none=True)
+            elbo = self.elbo(x[idx], y[idx], n)
+            (-elbo).backward()
+            for opt in opts:
+                opt.step()
+            trace.append(float(elbo.detach()))
+        # the forward memoised q(u) before the last step (stale for a natural distribution)
+        self.base_strategy._clear_cache()
+        return trace
 
     def elbo(self, x: torch.Tensor, y: torch.Tensor, num_data: int) -> torch.Tensor:
         """The ELBO per data point on a mini-batch (maximise it).

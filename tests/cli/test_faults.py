@@ -362,3 +362,28 @@ def test_sigint_during_the_report_write(tmp_path: Path) -> None:
     assert proc.returncode == 130, err
     assert "Traceback" not in err and len(err.strip().splitlines()) <= 1
     assert _left(tmp_path) == {"p.parquet"}  # ... and nothing after the interrupt
+
+
+@pytest.mark.parametrize("delay_s", [0.0, 0.03, 0.08, 0.15])
+def test_ctrl_c_while_the_command_line_is_imported(delay_s: float) -> None:
+    """Ctrl-C during start-up (the console script importing numpy and the command modules,
+    ~0.2 s): a quiet exit 130, no traceback, at whatever moment it lands. Run through the
+    console script's own entry (``torch_payload._console:run``, what pip generates). The
+    signal is sent once the entry module is imported (``ready``): before that it lands in
+    Python's own start-up (``site``) or the ~1 ms import of that two-line module, which no
+    program can catch."""
+    import signal
+    import time
+
+    proc = subprocess.Popen(
+        [sys.executable, "-c", "import sys; from torch_payload._console import run; "
+         "sys.stderr.write('ready\\n'); sys.stderr.flush(); run()", "simulate", "--help"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    assert proc.stderr is not None
+    assert proc.stderr.readline() == "ready\n"
+    time.sleep(delay_s)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    # 130 from the entry point or the command line; --help may have finished first (0)
+    assert proc.returncode in (0, 130), (proc.returncode, err)
+    assert "Traceback" not in err, err

@@ -42,25 +42,27 @@ from _common import write_result
 
 from torch_payload.models import FastSVGP, GPPredictor, SerialPredictor
 from torch_payload.models.export import load_predictor
-from torch_payload.models.features import resolve_features
 
 M = 2100  # the study's largest model (tests/models/test_latency.py)
 
 
+def _test_module() -> Any:
+    """tests/models/test_latency.py, loaded by path: its models are the shapes measured."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "tests" / "models" / "test_latency.py"
+    spec = importlib.util.spec_from_file_location("_test_latency", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def latency_model(name: str, g: torch.Generator) -> GPPredictor:
-    """The latency test's model: real sizes, fitted standardizers, a non-trivial q(u)."""
-    model = GPPredictor(name, M)
-    fs = resolve_features(name)
-    model.x_scaler.fit(torch.randn(500, fs.input_dim, generator=g, dtype=torch.float64))
-    model.y_scaler.fit(torch.randn(500, fs.num_tasks, generator=g, dtype=torch.float64))
-    with torch.no_grad():
-        strategy = model.svgp.base_strategy
-        strategy.inducing_points.copy_(torch.randn(6, M, fs.input_dim, generator=g))
-        q = strategy._variational_distribution
-        q.variational_mean.copy_(torch.randn(6, M, generator=g))
-        q.chol_variational_covar.mul_(0.3)
-        strategy.variational_params_initialized.fill_(1)
-    return model.eval()
+    """The latency test's model (``tests/models/test_latency.py``): real sizes, fitted
+    standardizers, a non-trivial q(u)."""
+    model: GPPredictor = _test_module()._model(name, g)
+    return model
 
 
 def percentiles(f: Callable[[torch.Tensor], object], samples: torch.Tensor) -> dict[str, float]:

@@ -66,13 +66,19 @@ def _run_lightning(argv: Sequence[str], debug: bool) -> int:
     except KeyboardInterrupt:
         return 130
     except Exception as err:
-        if debug:
-            traceback.print_exc()
-        print(f"{command}: internal error ({type(err).__name__}: {_message(err)}); this is a "
-              f"bug: please report it with the traceback that --debug (or {DEBUG_ENV}=1) "
-              "shows", file=sys.stderr)
-        return 1
+        return _internal_error(command, err, debug)
     return 0
+
+
+def _internal_error(command: str, err: Exception, debug: bool) -> int:
+    """An unexpected exception: one line naming the bug report (the traceback with
+    ``--debug``), exit status 1."""
+    if debug:
+        traceback.print_exc()
+    print(f"{command}: internal error ({type(err).__name__}: {_message(err)}); this is a "
+          f"bug: please report it with the traceback that --debug (or {DEBUG_ENV}=1) "
+          "shows", file=sys.stderr)
+    return 1
 
 
 #: The refusals: a bad argument or input, exit status 2 with one line. The package's
@@ -203,12 +209,7 @@ def _main(argv: Sequence[str] | None) -> int:
         print(f"{command}: error: {_message(err)}", file=sys.stderr)
         return 2
     except Exception as err:
-        if debug:
-            traceback.print_exc()
-        print(f"{command}: internal error ({type(err).__name__}: {_message(err)}); this is a "
-              f"bug: please report it with the traceback that --debug (or {DEBUG_ENV}=1) "
-              "shows", file=sys.stderr)
-        return 1
+        return _internal_error(command, err, debug)
     return result
 
 

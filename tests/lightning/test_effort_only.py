@@ -6,7 +6,7 @@ recordings stripped to joint efforts as an importer writes them (``--no-wrench``
 ``EffortGP`` with the calibrated prior fitted through the Trainer on whole runs, and the
 payload isolated through it on a loaded twin of a run it never saw (same motion, a known
 box): measured efforts minus the model's robot-alone prediction, regressed on the payload
-joint-torque regressor. No file of ``../shared`` is read.
+joint-torque regressor. It reads no real-robot recording: it makes its own data.
 """
 
 from __future__ import annotations

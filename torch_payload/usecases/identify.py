@@ -531,8 +531,8 @@ class _BatchKinematics:
     :class:`~torch_payload.kinematics.SensorKinematics`, checked against Pinocchio to 1e-10
     in tests/kinematics/test_pinocchio.py, ~20x faster on a recording), called like it."""
 
-    def __init__(self, text: str, base: str, sensor: str) -> None:
-        self._fast = FastChain.kinematics_only(text, base, sensor)
+    def __init__(self, fast: FastChain) -> None:
+        self._fast = fast
 
     def __call__(self, q: torch.Tensor, qd: torch.Tensor, qdd: torch.Tensor) -> SensorState:
         st = self._fast.sensor_state(*(np.ascontiguousarray(x.detach().numpy(),
@@ -542,8 +542,15 @@ class _BatchKinematics:
 
 
 @lru_cache(maxsize=4)
+def _fast_kinematics(text: str, base: str, sensor: str) -> FastChain:
+    """The compiled kinematics alone (``FastChain.kinematics_only``: no dynamic model asked
+    of the URDF, as ``SensorKinematics``), built once per description and shared by the
+    batch F/T route and the online driver (its kernels are compiled on first use)."""
+    return FastChain.kinematics_only(text, base, sensor)
+
+
 def _batch_kinematics(text: str, base: str, sensor: str) -> _BatchKinematics:
-    return _BatchKinematics(text, base, sensor)
+    return _BatchKinematics(_fast_kinematics(text, base, sensor))
 
 
 @lru_cache(maxsize=4)

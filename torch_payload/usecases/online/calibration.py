@@ -278,13 +278,13 @@ def _fast_chain(text: str, base: str, sensor: str) -> Any:
     return FastChain(_chain_dynamics(text, base, sensor))
 
 
-@functools.lru_cache(maxsize=4)
 def _fast_kinematics(text: str, base: str, sensor: str) -> Any:
-    """The compiled per-sample kinematics alone (``FastChain.kinematics_only``), the F/T
-    route's: no dynamic model asked of the URDF, as ``SensorKinematics``."""
-    from torch_payload.kinematics.compiled import FastChain
+    """The compiled per-sample kinematics alone, the F/T route's: the one the batch
+    identification builds and caches (:func:`torch_payload.usecases.identify.
+    _fast_kinematics`)."""
+    from torch_payload.usecases.identify import _fast_kinematics as shared
 
-    return FastChain.kinematics_only(text, base, sensor)
+    return shared(text, base, sensor)
 
 
 def _effort_stream_rows(fast: Any, sig: OnlineSignals

@@ -223,3 +223,62 @@ def test_import_the_same_csv_is_accepted(wide_csv: Path, tmp_path: Path,
                "--out", str(tmp_path / "o.parquet"), "--quiet"])
     assert rc == 0, capsys.readouterr().err
     assert _files(tmp_path) == {"o.parquet"}
+
+
+# -- a moving link without mass or inertia ----------------------------------------------------
+
+def _massless_forearm(root: Path, what: str) -> Path:
+    """The shipped UR5 with its forearm's mass (or its inertia) set to zero."""
+    text = default_urdf_path().read_text()
+    start = text.index('<link name="forearm_link">')
+    end = text.index("</link>", start)
+    link = text[start:end]
+    if what == "mass":
+        link = re.sub(r'<mass value="[^"]*"', '<mass value="0"', link)
+    else:
+        link = re.sub(r'(i(?:xx|yy|zz))="[^"]*"', r'\1="0"', link)
+    path = root / f"massless_{what}.urdf"
+    path.write_text(text[:start] + link + text[end:])
+    return path
+
+
+@pytest.mark.parametrize("what", ["mass", "inertia"])
+def test_simulate_refuses_a_moving_link_without_mass_or_inertia(
+        what: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    urdf = _massless_forearm(tmp_path, what)
+    out = tmp_path / "out"
+    out.mkdir()
+    line = refused(capsys, ["simulate", "--robot", urdf, "--trajectories", "1", "--out",
+                            out / "o.parquet"], "'forearm_link'", urdf.name,
+                   "positive <mass> and <inertia>")
+    assert "mjMINVAL" not in line  # MuJoCo's words replaced by what to do
+    assert _files(out) == set()
+
+
+def test_identification_accepts_a_massless_moving_link(rec: dict[str, Path], tmp_path: Path,
+                                                       capsys: pytest.CaptureFixture[str]
+                                                       ) -> None:
+    """Only the simulator needs the mass: the effort route takes a description whose
+    forearm has none (its calibrated link corrections carry what the URDF lacks)."""
+    import pandas as pd
+
+    urdf = _massless_forearm(tmp_path, "mass")
+    paths = {}
+    for name in ("gripper", "payload"):
+        frame = pd.read_parquet(rec[name])
+        cols = ["t", *(f"{s}_{j}" for s in ("q", "qd", "effort") for j in range(1, 7))]
+        csv = tmp_path / f"{name}.csv"
+        frame[cols].to_csv(csv, index=False)
+        paths[name] = tmp_path / f"{name}.parquet"
+        rc = main(["import", "--format", "wide", "--columns",
+                   "t=t,q=q_{j},qd=qd_{j},effort=effort_{j}", "--input", str(csv), "--robot",
+                   str(urdf), "--no-wrench", "--out", str(paths[name]), "--quiet"])
+        assert rc == 0, capsys.readouterr().err
+    capsys.readouterr()
+    rc = main(["identify", "--robot", str(urdf), "--source", "effort", "--data",
+               str(paths["payload"]), "--calibration", str(paths["gripper"]), "--json"])
+    captured = capsys.readouterr()
+    assert rc == 0, captured.err
+    out = json.loads(captured.out)
+    # the 1 kg box, within its std (the forearm's 2.33 kg is in the link corrections)
+    assert abs(out["mass_kg"] - 1.0) < 3 * out["std"][0] < 0.3, out

@@ -76,6 +76,66 @@ def test_batch_equals_the_torch_chain_and_kinematics(
     np.testing.assert_allclose(fast.jacobian(qn), kin.jacobian(q).numpy(), rtol=0, atol=ATOL)
 
 
+def test_the_links_regressor_equals_the_torch_chains(
+        pair: tuple[str, ChainDynamics, FastChain, SensorKinematics],
+        make_states: Callable[..., tuple[torch.Tensor, ...]]) -> None:
+    """The links' regressor that the batch effort identification reads (each link's phi in
+    its own frame, the compiled chain's joint frames turned to z in between): equal to
+    ChainDynamics.link_regressor, its product with the links' phi is the chain's torques,
+    one sample is the batch, and the directly evaluated recursion is the compiled code."""
+    _, chain, fast, _ = pair
+    q, qd, qdd = make_states(150, 17)
+    qn, qdn, qddn = _np(q, qd, qdd)
+    L = chain.link_regressor(q, qd, qdd)
+    assert L.abs().max() > 1.0
+    tau_f, Yp_f, L_f = fast.identification_terms(qn, qdn, qddn)
+    assert L_f.shape == (150, 6, 60)
+    np.testing.assert_allclose(L_f, L.numpy(), rtol=0, atol=ATOL)
+    np.testing.assert_allclose(fast.link_regressor(qn, qdn, qddn), L.numpy(), rtol=0, atol=ATOL)
+    tau, Yp = chain.effort_terms(q, qd, qdd)
+    np.testing.assert_allclose(tau_f, tau.numpy(), rtol=0, atol=ATOL)
+    np.testing.assert_allclose(Yp_f, Yp.numpy(), rtol=0, atol=ATOL)
+    phi = chain.phi_links.detach().reshape(-1).numpy()
+    np.testing.assert_allclose(L_f @ phi, chain.chain_torques(chain.chain_state(q, qd, qdd)
+                                                              ).numpy(), rtol=0, atol=ATOL)
+    one = fast.link_regressor(qn[3], qdn[3], qddn[3])
+    assert one.shape == (6, 60)
+    np.testing.assert_allclose(one, L_f[3], rtol=0, atol=1e-12)
+    t = fast.terms(qn[3], qdn[3], qddn[3])
+    assert t.L == ()  # traced only on request
+    from torch_payload.kinematics.compiled import _terms
+
+    direct = _terms(fast._k, [float(x) for x in qn[3]], [float(x) for x in qdn[3]],
+                    [float(x) for x in qddn[3]], math.cos, math.sin, links=True)
+    np.testing.assert_array_equal(one, np.array(direct.L, dtype=float))
+
+
+def test_one_pass_dynamics_takes_the_compiled_path_where_it_can(
+        make_states: Callable[..., tuple[torch.Tensor, ...]]) -> None:
+    """OnePassDynamics runs the compiled chain on plain CPU tensors and the torch pass on
+    tensors that need their gradient: the same numbers either way."""
+    from torch_payload.kinematics import OnePassDynamics
+
+    path, sensor = ROBOTS["ur10e"]
+    dyn = OnePassDynamics(Path(path).read_text(), sensor_frame=sensor)
+    q, qd, qdd = make_states(40, 5)
+    tau, Yp, L = dyn.identification_terms(q, qd, qdd)
+    assert dyn._fast_chain is not None
+    qg = q.clone().requires_grad_(True)
+    tau_t = dyn.joint_torques(qg, qd, qdd, friction=False)
+    assert tau_t.requires_grad  # the torch pass: autograd kept
+    np.testing.assert_allclose(tau.numpy(), tau_t.detach().numpy(), rtol=0, atol=ATOL)
+    np.testing.assert_allclose(Yp.numpy(), dyn.payload_regressor(qg, qd, qdd).detach().numpy(),
+                               rtol=0, atol=ATOL)
+    np.testing.assert_allclose(L.numpy(), dyn.link_regressor(qg, qd, qdd).detach().numpy(),
+                               rtol=0, atol=ATOL)
+    np.testing.assert_allclose(dyn.rigid_body_torques(q, qd, qdd).numpy(),
+                               dyn.rigid_body_torques(qg, qd, qdd).detach().numpy(),
+                               rtol=0, atol=ATOL)
+    np.testing.assert_allclose(dyn.link_regressor(q, qd, qdd).numpy(), L.numpy(), rtol=0,
+                               atol=0)
+
+
 def test_one_sample_is_the_batch_and_the_direct_recursion(
         pair: tuple[str, ChainDynamics, FastChain, SensorKinematics],
         make_states: Callable[..., tuple[torch.Tensor, ...]]) -> None:

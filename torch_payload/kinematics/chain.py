@@ -38,8 +38,9 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
+import numpy as np
 import torch
 from numpy.typing import ArrayLike
 from torch import nn
@@ -373,15 +374,19 @@ class ChainDynamics(nn.Module):
 
 
 class OnePassDynamics(RobotDynamics):
-    """:class:`~torch_payload.kinematics.RobotDynamics` whose batch terms come from
-    :class:`ChainDynamics`' one pass: the same numbers (the tests check the two to 1e-12),
-    a few times faster on a recording (5,000 samples of the UR10e: the link regressor
-    0.15 s against 0.6 s, one thread), which is what the batch identification of the
-    effort route spends most of its time on.
+    """:class:`~torch_payload.kinematics.RobotDynamics` whose batch terms come from one pass
+    down and up the chain: the same numbers (the tests check them against the link-by-link
+    reference and Pinocchio to 1e-10), many times faster on a recording, which is what the
+    batch identification of the effort route spends most of its time on.
 
-    ``rigid_body_torques``, ``joint_torques``, ``payload_regressor`` and ``link_regressor``
-    are the chain's (float64, CPU); with an explicit ``gravity_base`` they fall back to
-    the link-by-link reference. Everything else is ``RobotDynamics``' own.
+    ``rigid_body_torques``, ``joint_torques``, ``payload_regressor``, ``link_regressor``
+    and :meth:`identification_terms` run :class:`~torch_payload.kinematics.FastChain`'s
+    compiled straight line over numpy columns where the inputs allow it (CPU, no
+    autograd; 5,000 samples of the UR5, one thread: the three terms in ~20 ms against
+    ~150 ms for :class:`ChainDynamics`' torch pass), and the torch pass otherwise (a
+    tensor that needs its gradient, another device); with an explicit ``gravity_base``
+    they fall back to the link-by-link reference. Everything else is ``RobotDynamics``'
+    own. Results are float64.
     """
 
     def __init__(self, urdf: str | Path | bytes, base_frame: str = "base",
@@ -391,6 +396,40 @@ class OnePassDynamics(RobotDynamics):
         self._chain = ChainDynamics(self.n_joints, data, base_frame=base_frame,
                                     sensor_frame=sensor_frame)
         self._with_mass = [10 * link.joint + k for link in self._links for k in range(10)]
+        self._fast_chain: Any = None
+
+    def _fast(self, *xs: torch.Tensor | ArrayLike) -> Any:
+        """The compiled chain (built on first use) when every input can go through numpy,
+        else None."""
+        for x in xs:
+            if isinstance(x, torch.Tensor) and (x.requires_grad or x.device.type != "cpu"):
+                return None
+        if self._fast_chain is None:
+            from torch_payload.kinematics.compiled import FastChain
+
+            self._fast_chain = FastChain(self._chain)
+        return self._fast_chain
+
+    @staticmethod
+    def _np(x: torch.Tensor | ArrayLike) -> Any:
+        if isinstance(x, torch.Tensor):
+            return x.detach().to(torch.float64).numpy()
+        return np.asarray(x, dtype=np.float64)
+
+    def identification_terms(self, q: torch.Tensor | ArrayLike, qd: torch.Tensor | ArrayLike,
+                             qdd: torch.Tensor | ArrayLike
+                             ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """:meth:`joint_torques` without Coulomb friction ``(*batch, n)``,
+        :meth:`payload_regressor` ``(*batch, n, 10)`` and :meth:`link_regressor`
+        ``(*batch, n, 10 k)`` from one pass (what the effort route's batch identification
+        reads of each recording)."""
+        fast = self._fast(q, qd, qdd)
+        if fast is None:
+            return (self.joint_torques(q, qd, qdd, friction=False),
+                    self.payload_regressor(q, qd, qdd), self.link_regressor(q, qd, qdd))
+        tau, Yp, L = fast.identification_terms(self._np(q), self._np(qd), self._np(qdd))
+        return (torch.from_numpy(tau), torch.from_numpy(Yp),
+                torch.from_numpy(np.ascontiguousarray(L[..., self._with_mass])))
 
     def rigid_body_torques(self, q: torch.Tensor | ArrayLike, qd: torch.Tensor | ArrayLike,
                            qdd: torch.Tensor | ArrayLike, *,
@@ -398,6 +437,10 @@ class OnePassDynamics(RobotDynamics):
                            ) -> torch.Tensor:
         if gravity_base is not None:
             return super().rigid_body_torques(q, qd, qdd, gravity_base=gravity_base)
+        fast = self._fast(q, qd, qdd)
+        if fast is not None:
+            return torch.from_numpy(fast.rigid_body_torques(self._np(q), self._np(qd),
+                                                            self._np(qdd)))
         qt, qdt, qddt, batch = self._chain._states(q, qd, qdd)
         tau = self._chain.chain_torques(self._chain.chain_state(qt, qdt, qddt))
         return tau.reshape(*batch, self.n_joints)
@@ -408,6 +451,10 @@ class OnePassDynamics(RobotDynamics):
         if gravity_base is not None:
             return super().joint_torques(q, qd, qdd, friction=friction,
                                          gravity_base=gravity_base)
+        fast = self._fast(q, qd, qdd)
+        if fast is not None:
+            return torch.from_numpy(fast.joint_torques(self._np(q), self._np(qd),
+                                                       self._np(qdd), friction=friction))
         return self._chain.joint_torques(q, qd, qdd, friction=friction)
 
     def payload_regressor(self, q: torch.Tensor | ArrayLike, qd: torch.Tensor | ArrayLike,
@@ -416,6 +463,10 @@ class OnePassDynamics(RobotDynamics):
                           ) -> torch.Tensor:
         if gravity_base is not None:
             return super().payload_regressor(q, qd, qdd, gravity_base=gravity_base)
+        fast = self._fast(q, qd, qdd)
+        if fast is not None:
+            return torch.from_numpy(fast.payload_regressor(self._np(q), self._np(qd),
+                                                           self._np(qdd)))
         return self._chain.payload_regressor(q, qd, qdd)
 
     def link_regressor(self, q: torch.Tensor | ArrayLike, qd: torch.Tensor | ArrayLike,
@@ -424,6 +475,10 @@ class OnePassDynamics(RobotDynamics):
                        ) -> torch.Tensor:
         if gravity_base is not None:
             return super().link_regressor(q, qd, qdd, gravity_base=gravity_base)
+        fast = self._fast(q, qd, qdd)
+        if fast is not None:
+            L = fast.link_regressor(self._np(q), self._np(qd), self._np(qdd))
+            return torch.from_numpy(np.ascontiguousarray(L[..., self._with_mass]))
         return self._chain.link_regressor(q, qd, qdd)[..., self._with_mass]
 
 

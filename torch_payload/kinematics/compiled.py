@@ -341,6 +341,9 @@ class _Constants:
     rot_mf: _Mat
     pos_mf: _Vec
     phi: tuple[tuple[float, ...], ...]  # per link, about its origin, its (turned) axes
+    #: per link, the 10 x 10 map of its phi in its own frame's axes to the turned axes'
+    #: (``phi_turned = T phi_link``: the mass kept, ``Q^T h``, ``Q^T J Q``)
+    to_turned: tuple[tuple[tuple[float, ...], ...], ...]
     rotor: tuple[float, ...]
     damping: tuple[float, ...]
     gravity: _Vec  # in base axes
@@ -385,10 +388,27 @@ def _chain_arrays(chain: ChainDynamics) -> dict[str, _Array]:
         ("gravity", chain.gravity_base))}
 
 
+#: (row, column) of the inertia matrix for phi's entries 4..9 (Ixx, Ixy, Ixz, Iyy, Iyz, Izz)
+_VECH = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+
+
+def _phi_rotation(Q: _Array) -> _Array:
+    """The 10 x 10 linear map ``T`` with ``T phi = [m, Q^T h, vech(Q^T J Q)]``."""
+    T = np.zeros((10, 10))
+    T[0, 0] = 1.0
+    T[1:4, 1:4] = Q.T
+    for k, (r, c) in enumerate(_VECH):
+        E = np.zeros((3, 3))
+        E[r, c] = E[c, r] = 1.0
+        Jq = Q.T @ E @ Q
+        T[4:, 4 + k] = [Jq[a, b] for a, b in _VECH]
+    return T
+
+
 def _constants(g: dict[str, _Array], snap: float) -> _Constants:
     n = len(g["axis"])
     Q = [_to_z(a / np.linalg.norm(a)) for a in g["axis"]]
-    rot, pos, phi = [], [], []
+    rot, pos, phi, maps = [], [], [], []
     Q_prev = np.eye(3)
     for i in range(n):
         # F_i = T_i Q_i: F_i = F_{i-1} [Q_{i-1}^T R_fixed Q_i] Rz(q_i)
@@ -399,12 +419,14 @@ def _constants(g: dict[str, _Array], snap: float) -> _Constants:
         Jq = Q[i].T @ J @ Q[i]
         phi.append(_snap(np.concatenate(([p[0]], Q[i].T @ p[1:4],
                                          Jq[[0, 0, 0, 1, 1, 2], [0, 1, 2, 1, 2, 2]])), snap))
+        maps.append(_snap(_phi_rotation(Q[i]), snap))
         Q_prev = Q[i]
     pos_all = _snap(np.array(pos), snap)
     return _Constants(
         n=n, rot_fixed=tuple(_tup(r) for r in rot), pos_fixed=_tup(pos_all),
         rot_mf=_tup(_snap(Q_prev.T @ g["rot_mf"], snap, unit=True)),
         pos_mf=_tup(_snap(Q_prev.T @ g["pos_mf"], snap)), phi=tuple(_tup(p) for p in phi),
+        to_turned=tuple(_tup(t) for t in maps),
         rotor=_tup(g["rotor"]), damping=_tup(g["damping"]), gravity=_tup(g["gravity"]))
 
 
@@ -417,7 +439,10 @@ class ChainTerms(NamedTuple):
     SensorState`, ``ag`` = a - g; ``J`` (6, n) the MF's geometric Jacobian (MF axes,
     ``[linear; angular]``), ``Y`` (6, 10) the Newton–Euler regressor of the MF (``[f; tau]
     = Y @ phi``), ``tau_rb`` (n,) the links' rigid-body torques, ``tau`` (n,) plus rotor
-    inertia and viscous friction (no Coulomb), ``Yp`` (n, 10) = J^T Y.
+    inertia and viscous friction (no Coulomb), ``Yp`` (n, 10) = J^T Y; ``L`` (n, 10 n) the
+    links' regressor (``tau_rb = L @ phi_links``, each link's phi about its own frame, as
+    :meth:`ChainDynamics.link_regressor <torch_payload.kinematics.ChainDynamics.
+    link_regressor>`), only when the terms were traced with ``links=True`` (else empty).
     """
 
     q: Sequence[Any]
@@ -436,11 +461,40 @@ class ChainTerms(NamedTuple):
     tau_rb: Sequence[Any]
     tau: Sequence[Any]
     Yp: Sequence[Sequence[Any]]
+    L: Sequence[Sequence[Any]] = ()
+
+
+def _link_rows(k: _Constants, frames: Sequence[tuple[_Mat, _Vec, _Vec, _Vec, _Vec]]
+               ) -> list[list[Any]]:
+    """The links' regressor ``(n, 10 n)``: link l's wrench regressor (its turned axes)
+    carried down the chain by the torque recursion's own steps, ``z`` of the moment at
+    each joint ``j <= l``, mapped to the link's phi in its own frame (``to_turned``)."""
+    n = k.n
+    rows: list[list[Any]] = [[0.0] * (10 * n) for _ in range(n)]
+    for lk in range(n):
+        _, _, w_l, al_l, ag_l = frames[lk]
+        Y = _wrench_regressor(w_l, al_l, ag_l)
+        Fb = [tuple(Y[r][c] for r in range(3)) for c in range(10)]  # per column: force
+        Nb = [tuple(Y[3 + r][c] for r in range(3)) for c in range(10)]  # and moment
+        T = k.to_turned[lk]
+        for j in range(lk, -1, -1):
+            if j < lk:
+                E1, d1 = frames[j + 1][0], frames[j + 1][1]
+                Fe = [_mv(E1, f) for f in Fb]
+                Nb = [_plus(_mv(E1, nb), _cross(d1, fe)) for nb, fe in zip(Nb, Fe, strict=True)]
+                Fb = Fe
+            turned = [nb[2] for nb in Nb]
+            for c in range(10):
+                rows[j][10 * lk + c] = sum((turned[r] * T[r][c] for r in range(10)
+                                            if T[r][c] != 0.0), 0.0)
+    return rows
 
 
 def _terms(k: _Constants, q: Sequence[Any], qd: Sequence[Any], qdd: Sequence[Any],
-           cos: Callable[[Any], Any], sin: Callable[[Any], Any]) -> ChainTerms:
-    """The recursions of the module docstring on numbers (floats or traced symbols)."""
+           cos: Callable[[Any], Any], sin: Callable[[Any], Any], *,
+           links: bool = False) -> ChainTerms:
+    """The recursions of the module docstring on numbers (floats or traced symbols);
+    ``links``: the links' regressor too (:func:`_link_rows`)."""
     n = k.n
     zero: _Vec = (0.0, 0.0, 0.0)
     R: _Mat = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
@@ -506,7 +560,8 @@ def _terms(k: _Constants, q: Sequence[Any], qd: Sequence[Any], qdd: Sequence[Any
     Yp = [[sum((J[r][i] * Y[r][c] for r in range(6)), 0.0) for c in range(10)]
           for i in range(n)]
     return ChainTerms(q=q, qd=qd, qdd=qdd, R=R_m, p=p_m, v=v_m, w=w_m, al=al_m, a=a_m, g=g_m,
-                      ag=ag_m, J=J, Y=Y, tau_rb=tau_rb, tau=tau, Yp=Yp)
+                      ag=ag_m, J=J, Y=Y, tau_rb=tau_rb, tau=tau, Yp=Yp,
+                      L=_link_rows(k, frames) if links else ())
 
 
 @dataclass(frozen=True)
@@ -634,7 +689,8 @@ class FastChain:
                       [float(x) for x in qdd], math.cos, math.sin)
 
     def compile(self, build: Callable[[ChainTerms, Sequence[Any]], Sequence[Any]], *,
-                n_extra: int = 0, key: Any = None, drop_constants: bool = False) -> Kernel:
+                n_extra: int = 0, key: Any = None, drop_constants: bool = False,
+                links: bool = False) -> Kernel:
         """Compile ``build(terms, extra)`` -> a sequence of numbers into a :class:`Kernel`
         of ``(*q, *qd, *qdd, *extra)``.
 
@@ -642,9 +698,11 @@ class FastChain:
         symbolic inputs, and may combine them with ``+``, ``-``, ``*`` and float
         constants (constants fold into the code). ``key``: cache the kernel under it.
         ``drop_constants``: return only the outputs that are computed (the caller places
-        them by :attr:`Kernel.constants`; fewer floats to move a sample).
+        them by :attr:`Kernel.constants`; fewer floats to move a sample). ``links``: trace
+        the links' regressor too (:attr:`ChainTerms.L`; it costs the tracing, not the
+        kernels that do not use it).
         """
-        cache_key = None if key is None else (key, bool(drop_constants))
+        cache_key = None if key is None else (key, bool(drop_constants), bool(links))
         if cache_key is not None and cache_key in self._kernels:
             return self._kernels[cache_key]
         n = self.n_joints
@@ -653,7 +711,8 @@ class FastChain:
                  + [f"qdd{i}" for i in range(n)] + [f"x{i}" for i in range(n_extra)])
         sym = [_Sym(code, a) for a in names]
         trig = _Trig(code)
-        t = _terms(self._k, sym[:n], sym[n:2 * n], sym[2 * n:3 * n], trig.cos, trig.sin)
+        t = _terms(self._k, sym[:n], sym[n:2 * n], sym[2 * n:3 * n], trig.cos, trig.sin,
+                   links=links)
         outputs = list(build(t, sym[3 * n:]))
         pattern = tuple(None if isinstance(o, _Sym) else float(o) for o in outputs)
         if drop_constants:
@@ -682,9 +741,9 @@ class FastChain:
         return self._native[kernel.c_source]
 
     def _run(self, key: str, build: Callable[[ChainTerms, Sequence[Any]], Sequence[Any]],
-             q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike
+             q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike, *, links: bool = False
              ) -> tuple[_Array, tuple[int, ...]]:
-        kern = self.compile(build, key=key)
+        kern = self.compile(build, key=key, links=links)
         n = self.n_joints
         qs = [np.asarray(x, dtype=np.float64) for x in (q, qd, qdd)]
         for name, x in zip(("q", "qd", "qdd"), qs, strict=True):
@@ -733,6 +792,27 @@ class FastChain:
                            q, qd, qdd)
         out = out.reshape(*b, 11 * n)
         return out[..., :n], out[..., n:].reshape(*b, n, 10)
+
+    def identification_terms(self, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike
+                             ) -> tuple[_Array, _Array, _Array]:
+        """What the batch identification of the effort route reads, from one pass: the
+        URDF's joint torques without Coulomb friction ``(*batch, n)``, the payload regressor
+        ``(*batch, n, 10)`` and the links' regressor ``(*batch, n, 10 n)``, as
+        :meth:`ChainDynamics.effort_terms <torch_payload.kinematics.ChainDynamics.
+        effort_terms>` and :meth:`ChainDynamics.link_regressor
+        <torch_payload.kinematics.ChainDynamics.link_regressor>`."""
+        n = self.n_joints
+        out, b = self._run("identification", lambda t, _: [
+            *t.tau, *(x for r in t.Yp for x in r), *(x for r in t.L for x in r)],
+            q, qd, qdd, links=True)
+        return (out[..., :n].reshape(*b, n), out[..., n:11 * n].reshape(*b, n, 10),
+                out[..., 11 * n:].reshape(*b, n, 10 * n))
+
+    def link_regressor(self, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike
+                       ) -> _Array:
+        """:meth:`ChainDynamics.link_regressor
+        <torch_payload.kinematics.ChainDynamics.link_regressor>`: ``(*batch, n, 10 n)``."""
+        return self.identification_terms(q, qd, qdd)[2]
 
     def payload_regressor(self, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike
                           ) -> _Array:

@@ -22,6 +22,7 @@ implicit damping it would not, see DESIGN.md).
 
 from __future__ import annotations
 
+import re
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -223,7 +224,7 @@ def build_model(
         spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE,
                                 size=[2.0, 2.0, 0.1])
 
-    model = spec.compile()
+    model = _compile(spec, robot)
     model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
     _exclude_resting_contacts(spec, model, payload)
     model = spec.compile()
@@ -245,6 +246,25 @@ def build_model(
         ft_slice=slice(ft, ft + 6), effort_slice=slice(eff, eff + 6),
         phi_gripper=phi_g, phi_payload=phi_p,
     )
+
+
+def _compile(spec: mujoco.MjSpec, robot: RobotDescription) -> mujoco.MjModel:
+    """``spec.compile()``, MuJoCo's refusals of the description in one line that names the
+    file, the link and the fix."""
+    try:
+        return spec.compile()
+    except ValueError as err:
+        text = " ".join(str(err).split())
+        found = re.search(r"Element name '([^']*)'", text)
+        link = f"link {found.group(1)!r}" if found else "a link"
+        if "mass and inertia of moving bodies" in text:
+            raise ValueError(
+                f"robot: {link} of {robot.source} moves but its mass or a principal inertia "
+                "is zero; MuJoCo simulates a moving body only with both positive (> 1e-15); "
+                "give it a positive <mass> and <inertia> (the identification routes accept "
+                "massless links; only the simulator needs them)") from None
+        raise ValueError(f"robot: MuJoCo cannot build {robot.source} ({link}): {text}"
+                         ) from None
 
 
 def drop_missing_meshes(spec: mujoco.MjSpec, base: Path | None) -> list[str]:

@@ -93,6 +93,7 @@ from torch_payload.rigid_body.identification import (
     identify,
     solve_joint,
 )
+from torch_payload.rigid_body.identification._linalg import row_factor
 from torch_payload.signal import DEFAULT_CUTOFF_HZ, differentiate, lowpass, lowpass_padlen
 from torch_payload.usecases._inputs import (
     as_dataset,
@@ -135,6 +136,14 @@ class Signals:
         when nothing is pending)."""
         if self.pending_cutoff_hz is None:
             return x
+        # the filter runs channel by channel and keeps a zero channel zero: only the
+        # others are filtered (a link regressor is zero above its diagonal, ~40 %)
+        flat = x.reshape(len(x), -1)
+        live = (flat != 0).any(0)  # NaN is not zero: a NaN column is filtered as it is
+        if not bool(live.all()):
+            out = torch.zeros_like(flat)
+            out[:, live] = self.filter_rows(flat[:, live])
+            return out.reshape(x.shape)
         if len(self.lengths) == 1:  # one trajectory: no parts to join (and copy)
             return lowpass(x, self.rate_hz, self.pending_cutoff_hz)
         parts = torch.split(x, list(self.lengths))
@@ -920,11 +929,12 @@ def _scaled(res: IdentificationResult, scale: float) -> IdentificationResult:
 
 
 def _reduced_wls(A: torch.Tensor, y: torch.Tensor, lags: int, what: str
-                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, float]:
+                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, float,
+                            torch.Tensor]:
     """Weighted LS of ``A (N, 6, p) x = y (N, 6)``, noise variance per row type from a first
     unweighted pass, Newey–West (Bartlett, ``lags``) covariance. Returns ``x, cov,
     residual (N, 6), noise variance (6,), condition number`` (of the column-scaled
-    ``A``).
+    ``A``) and ``(A^T W A)^{-1}`` with the weights ``W = diag(1 / noise variance)``.
 
     Raises:
         IdentificationError: for a rank-deficient ``A`` (names ``what``)."""
@@ -954,7 +964,7 @@ def _reduced_wls(A: torch.Tensor, y: torch.Tensor, lags: int, what: str
         c = g[lag:].T @ g[:-lag]
         meat = meat + (1 - lag / (lags + 1)) * (c + c.T)
     cov = Hi @ meat @ Hi
-    return x, cov, r, var, cond
+    return x, cov, r, var, cond, Hi
 
 
 def _reduced_result(x: torch.Tensor, cov: torch.Tensor, T: torch.Tensor, r: torch.Tensor,
@@ -994,9 +1004,9 @@ def _reduced_result(x: torch.Tensor, cov: torch.Tensor, T: torch.Tensor, r: torc
 _T3_STD = math.sqrt(3.0)
 
 
-def _offset_change_cov(A: torch.Tensor, var: torch.Tensor, r: torch.Tensor, n_cal: int,
-                       gravity_dir: tuple[float, float, float], changed: dict[str, float]
-                       ) -> torch.Tensor:
+def _offset_change_cov(A: torch.Tensor, var: torch.Tensor, Hi: torch.Tensor, r: torch.Tensor,
+                       n_cal: int, gravity_dir: tuple[float, float, float],
+                       changed: dict[str, float]) -> torch.Tensor:
     """Covariance added to the shared-offset solve for the sensor's offset having changed
     between the calibration and the payload recording, which the payload recording alone
     cannot see in the directions the payload's weight takes up (force along gravity,
@@ -1012,7 +1022,8 @@ def _offset_change_cov(A: torch.Tensor, var: torch.Tensor, r: torch.Tensor, n_ca
     torque); an unseen component's predictive distribution is then Student's t with 3
     degrees of freedom scaled by ``s``, whose variance is ``3 s^2`` (:data:`_T3_STD`), and
     ``G Sigma G^T`` (``G``: the solve's sensitivity to the payload recording's constant
-    wrench) is added. ``changed`` receives the visible change [N, N m]."""
+    wrench) is added. ``var``, ``Hi``: the solve's noise variances and ``(A^T W A)^{-1}``
+    (:func:`_reduced_wls`); ``changed`` receives the visible change [N, N m]."""
     u = torch.tensor(gravity_dir, dtype=torch.float64)
     P = torch.eye(3, dtype=torch.float64) - torch.outer(u, u)
     mean_cal, mean_pay = r[:n_cal].mean(0), r[n_cal:].mean(0)
@@ -1024,10 +1035,7 @@ def _offset_change_cov(A: torch.Tensor, var: torch.Tensor, r: torch.Tensor, n_ca
     rho = float((noise[3:].mean() / noise[:3].mean().clamp_min(1e-300)).sqrt())
     s2 = (float(df.square().sum()) + float(dt.square()) / rho**2) / 3 * _T3_STD**2
     changed.update(force_n=float(df.norm()), torque_nm=float(dt.abs()))
-    sw = var.rsqrt()
-    Aw = (A * sw[None, :, None]).reshape(-1, A.shape[-1])
-    Hi = torch.linalg.inv(Aw.T @ Aw)
-    G = Hi @ torch.einsum("nkp,k->pk", A[n_cal:], sw.square())  # d x / d (constant wrench)
+    G = Hi @ torch.einsum("nkp,k->pk", A[n_cal:], var.reciprocal())  # d x / d (constant wrench)
     S = torch.diag(torch.tensor([s2] * 3 + [rho**2 * s2] * 3, dtype=torch.float64))
     return G @ S @ G.T
 
@@ -1052,7 +1060,7 @@ def _wrench_reduced(Y: torch.Tensor, w: torch.Tensor, Yc: torch.Tensor | None,
     if Yc is None or wc is None:
         blocks = [YT] + ([eye.expand(N, k, k)] if offsets else [])
         A, y = torch.cat(blocks, -1), w
-        x, cov, r, var, cond = _reduced_wls(A, y, lags, what)
+        x, cov, r, var, cond, _ = _reduced_wls(A, y, lags, what)
         o = x[rdim:] if offsets else None
         oc = cov[rdim:, rdim:] if offsets else None
         return _reduced_result(x[:rdim], cov[:rdim, :rdim], T, r, var, "ols", o, oc,
@@ -1062,9 +1070,9 @@ def _wrench_reduced(Y: torch.Tensor, w: torch.Tensor, Yc: torch.Tensor | None,
     pay = [Y, YT] + ([eye.expand(N, k, k)] if offsets else [])
     A = torch.cat((torch.cat(cal, -1), torch.cat(pay, -1)))
     y = torch.cat((wc, w))
-    x, cov, r, var, cond = _reduced_wls(A, y, lags, what)
+    x, cov, r, var, cond, Hi = _reduced_wls(A, y, lags, what)
     if offsets and gravity_dir is not None:
-        cov = cov + _offset_change_cov(A, var, r, Nc, gravity_dir, changed)
+        cov = cov + _offset_change_cov(A, var, Hi, r, Nc, gravity_dir, changed)
     sl = slice(10, 10 + rdim)
     o = x[10 + rdim:] if offsets else None
     oc = cov[10 + rdim:, 10 + rdim:] if offsets else None
@@ -1355,11 +1363,17 @@ def _effort_solve(dyn: RobotDynamics, recordings: list[_EffortRecording], method
     common = []
     for r in recordings:
         s = r.sig
-        Yp = s.filter_rows(dyn.payload_regressor(s.q, s.qd, s.qdd))
-        links = (s.filter_rows(dyn.link_regressor(s.q, s.qd, s.qdd)) if calibrate_links
-                 else None)
+        L: torch.Tensor | None
+        if calibrate_links and isinstance(dyn, OnePassDynamics):
+            tau, Yp_raw, L = dyn.identification_terms(s.q, s.qd, s.qdd)
+        else:
+            tau = dyn.joint_torques(s.q, s.qd, s.qdd, friction=False)
+            Yp_raw = dyn.payload_regressor(s.q, s.qd, s.qdd)
+            L = dyn.link_regressor(s.q, s.qd, s.qdd) if calibrate_links else None
+        Yp = s.filter_rows(Yp_raw)
+        links = s.filter_rows(L) if L is not None else None
         e = s.filter_rows(s.effort)
-        y = e - s.filter_rows(dyn.joint_torques(s.q, s.qd, s.qdd, friction=False))
+        y = e - s.filter_rows(tau)
         if r.payload == "reference":
             assert reference_mass is not None
             y = y - reference_mass * Yp[..., 0]
@@ -1371,65 +1385,91 @@ def _effort_solve(dyn: RobotDynamics, recordings: list[_EffortRecording], method
             share = weight.square().mean(0).sqrt() / e.square().mean(0).sqrt().clamp_min(1e-12)
             gain_joints = [j for j in range(6) if float(share[j]) >= GAIN_MIN_MASS_SHARE]
         common.append((r, Yp, links, e, y))
-    keep: list[int] | None = None
+    # The candidates' rows differ only in their Coulomb columns: the first candidate's are
+    # assembled once into one preallocated array (every link column), the others' Coulomb
+    # columns are swapped in. Each joint's rows, with the measurements and the other
+    # candidates' Coulomb columns, are factored once (Y_j = Q_j R_j): the identifiable link
+    # columns and the Coulomb choice are both read off the small factors (an orthogonal
+    # transform of the rows: the same Gram matrix, hence the same rank, solutions and
+    # residuals as the rows themselves).
+    n_rows = [len(y) for *_, y in common]
+    starts = [sum(n_rows[:i]) for i in range(len(common))]
+    n_tot = sum(n_rows)
+    dt = common[0][3].dtype
+    links0 = common[0][2]
+    n_links = links0.shape[-1] if links0 is not None else 0
+    names = [f"{kind}_{j + 1}" + (f"_g{g}" if n_groups > 1 else "")
+             for g in range(n_groups) for j in range(6) for kind in ("viscous", "coulomb")]
+    if LOAD_FRICTION:
+        names += [f"load_coulomb_{j + 1}" for j in range(6)]
+    if ref is not None:
+        names += [f"reference_{n}" for n in PHI_NAMES[1:]]
+    names += [f"gain_correction_{j + 1}" for j in gain_joints]
+    first = 10 + len(names)
+    fric0 = 10  # friction group g's 12 columns start at fric0 + 12 g
+    load0 = fric0 + 12 * n_groups
+    ref0 = load0 + (6 if LOAD_FRICTION else 0)
+    gain0 = ref0 + (9 if ref is not None else 0)
+    Y = torch.zeros(n_tot, 6, first + n_links, dtype=dt)
+    yy = torch.empty(n_tot, 6, dtype=dt)
 
-    def candidate(vc: float, frs: list[torch.Tensor]
-                  ) -> tuple[torch.Tensor, torch.Tensor, list[str]]:
-        """The rows (N, 6, P), measurements (N, 6) and unknowns' names with the Coulomb
-        smoothing ``vc``; ``frs`` the recordings' filtered friction regressors for it."""
-        nonlocal keep
-        rows, ys = [], []
-        for i_rec, (r, Yp, links, e, y) in enumerate(common):
-            N = len(y)
-            parts = [Yp if r.payload == "target" else torch.zeros_like(Yp)]
-            fr = frs[i_rec]
-            for g in range(n_groups):
-                parts.append(fr if g == r.friction_group else torch.zeros_like(fr))
-            if LOAD_FRICTION:
-                # Coulomb friction that grows with the carried torque, mu_j |e_j|, shared by
-                # all recordings: a payload raises the friction it has to be moved against
-                s_ = r.sig
-                lf = torch.diag_embed(torch.tanh(s_.qd / LOAD_FRICTION_VELOCITY)
-                                      * s_.effort.abs())
-                parts.append(s_.filter_rows(lf))
-            if ref is not None:
-                parts.append(Yp[..., 1:] if r.payload == "reference"
-                             else torch.zeros_like(Yp[..., 1:]))
-            if gain_joints:
-                G = torch.zeros(N, 6, len(gain_joints), dtype=e.dtype)
-                for k, j in enumerate(gain_joints):
-                    G[:, j, k] = -e[:, j]
-                parts.append(G)
-            if links is not None:
-                parts.append(links)
-            rows.append(torch.cat(parts, -1))
-            ys.append(y)
-        Y = torch.cat(rows)
-        names = [f"{kind}_{j + 1}" + (f"_g{g}" if n_groups > 1 else "")
-                 for g in range(n_groups) for j in range(6) for kind in ("viscous", "coulomb")]
-        if LOAD_FRICTION:
-            names += [f"load_coulomb_{j + 1}" for j in range(6)]
-        if ref is not None:
-            names += [f"reference_{n}" for n in PHI_NAMES[1:]]
-        names += [f"gain_correction_{j + 1}" for j in gain_joints]
-        first = 10 + len(names)
-        if calibrate_links:
-            # the identifiable link columns hardly depend on the Coulomb smoothing: chosen
-            # once, with the first candidate's friction columns
-            if keep is None:
-                keep = _identifiable_columns(Y.reshape(-1, Y.shape[-1]), first=first)
-            Y = torch.cat((Y[..., :first], Y[..., first:][..., keep]), -1)
-            link_names = dyn.link_regressor_names
-            names += [f"delta_{link_names[i]}" for i in keep]
-        return Y, torch.cat(ys), names
+    def coulomb_cols(vc: float) -> list[tuple[slice, int, torch.Tensor]]:
+        """Per recording: its rows, its friction group's first column, its columns."""
+        return [(slice(st, st + nr), fric0 + 12 * r.friction_group, fr)
+                for (r, *_), st, nr, fr in zip(common, starts, n_rows, frs[vc], strict=True)]
 
-    frs = {vc: [_filtered_friction(dyn, r.sig, vc) for r, *_ in common]
+    viscous = [r.sig.filter_rows(r.sig.qd) for r, *_ in common]
+    frs = {vc: [_filtered_friction(dyn, r.sig, vc, v) for (r, *_), v in zip(common, viscous,
+                                                                         strict=True)]
            for vc in COULOMB_VELOCITY_CANDIDATES}
     vc0 = COULOMB_VELOCITY_CANDIDATES[0]
-    built = candidate(vc0, frs[vc0])
-    vc = _coulomb_choice(built, frs, [r.friction_group for r, *_ in common], n_groups,
-                         has_target=any(r.payload == "target" for r in recordings))
-    Y, yy, names = built if vc == vc0 else candidate(vc, frs[vc])
+    for (rows_i, c0, fr), (r, Yp, links, e, y) in zip(coulomb_cols(vc0), common, strict=True):
+        blk = Y[rows_i]
+        if r.payload == "target":
+            blk[..., :10] = Yp
+        blk[..., c0:c0 + 12] = fr
+        if LOAD_FRICTION:
+            # Coulomb friction that grows with the carried torque, mu_j |e_j|, shared by
+            # all recordings: a payload raises the friction it has to be moved against
+            s_ = r.sig
+            lf = s_.filter_rows(torch.tanh(s_.qd / LOAD_FRICTION_VELOCITY) * s_.effort.abs())
+            blk[..., load0:load0 + 6] = torch.diag_embed(lf)
+        if r.payload == "reference":
+            blk[..., ref0:ref0 + 9] = Yp[..., 1:]
+        for k, j in enumerate(gain_joints):
+            blk[:, j, gain0 + k] = -e[:, j]
+        if links is not None:
+            blk[..., first:] = links
+        yy[rows_i] = y
+    # column k of the other candidates' Coulomb terms: joint j's rows, group g
+    cands = list(COULOMB_VELOCITY_CANDIDATES)
+    extra = Y.new_zeros(n_tot, 6, (len(cands) - 1) * n_groups)
+    for k, vc in enumerate(cands[1:]):
+        for rows_i, c0, fr in coulomb_cols(vc):
+            g = (c0 - fric0) // 12
+            extra[rows_i, :, k * n_groups + g] = torch.diagonal(fr[..., 1::2], dim1=-2,
+                                                                dim2=-1)
+    P = Y.shape[-1]
+    R = torch.stack([row_factor(torch.cat((Y[:, j], yy[:, j, None], extra[:, j]), 1))
+                     for j in range(6)])  # (6, C, C)
+    if calibrate_links:
+        # the identifiable link columns hardly depend on the Coulomb smoothing: chosen
+        # once, with the first candidate's friction columns
+        keep = _identifiable_columns(R[..., :P].reshape(-1, P), first=first)
+        link_names = dyn.link_regressor_names
+        names += [f"delta_{link_names[i]}" for i in keep]
+    else:
+        keep = []
+    kept = list(range(first)) + [first + i for i in keep]
+    has_target = any(r.payload == "target" for r in recordings)
+    off = 0 if has_target else 10  # without a target its phi columns are left out
+    sel = kept[off:] + list(range(P, R.shape[-1]))  # kept columns, y, the extra Coulomb
+    Y = Y[..., kept]
+    vc = _coulomb_choice((Y, yy, names), frs, [r.friction_group for r, *_ in common],
+                         n_groups, has_target=has_target, factor=R[..., sel])
+    if vc != vc0:
+        for rows_i, c0, fr in coulomb_cols(vc):
+            Y[rows_i, :, c0:c0 + 12] = fr
     if not any(r.payload == "target" for r in recordings):
         res = _plain_fit(Y[..., 10:], yy, names, recordings[0].sig)
     else:
@@ -1469,23 +1509,29 @@ def _effort_solve(dyn: RobotDynamics, recordings: list[_EffortRecording], method
     return EffortSolve(res, vc, gains)
 
 
-def _filtered_friction(dyn: RobotDynamics, sig: Signals, vc: float) -> torch.Tensor:
+def _filtered_friction(dyn: RobotDynamics, sig: Signals, vc: float,
+                       viscous: torch.Tensor | None = None) -> torch.Tensor:
     """``sig.filter_rows(dyn.friction_regressor(sig.qd, coulomb_velocity=vc))`` (N, n, 2 n),
     filtering only the 2 n channels that are not zero (joint j's columns 2 j, 2 j + 1 in
     its own row): the filter runs channel by channel, so those are the same numbers, and
-    a zero channel stays zero."""
-    fr = dyn.friction_regressor(sig.qd, coulomb_velocity=vc)
-    n = fr.shape[-2]
-    rows = torch.arange(n)[:, None]
-    cols = 2 * rows + torch.arange(2)
-    out = torch.zeros_like(fr)
-    out[:, rows, cols] = sig.filter_rows(fr[:, rows, cols])
+    a zero channel stays zero. ``viscous``: ``sig.filter_rows(sig.qd)`` when the caller
+    has it (the viscous columns do not depend on ``vc``)."""
+    from torch_payload.kinematics.dynamics import coulomb_term
+
+    n = dyn.n_joints
+    if viscous is None:
+        viscous = sig.filter_rows(sig.qd)
+    coulomb = sig.filter_rows(coulomb_term(sig.qd, vc))
+    out = sig.qd.new_zeros(len(sig.qd), n, 2 * n)
+    j = torch.arange(n)
+    out[:, j, 2 * j] = viscous
+    out[:, j, 2 * j + 1] = coulomb
     return out
 
 
 def _coulomb_choice(first: tuple[torch.Tensor, torch.Tensor, list[str]],
                     frs: dict[float, list[torch.Tensor]], groups: list[int], n_groups: int,
-                    *, has_target: bool) -> float:
+                    *, has_target: bool, factor: torch.Tensor | None = None) -> float:
     """The candidate of :data:`COULOMB_VELOCITY_CANDIDATES` whose plain per-joint-weighted
     fit (:func:`_plain_fit`'s passes) leaves the smallest residual sum of squares.
 
@@ -1498,13 +1544,17 @@ def _coulomb_choice(first: tuple[torch.Tensor, torch.Tensor, list[str]],
     (an orthogonal transform of its rows: the same solution and residuals), one QR in
     place of K. ``first``: the first candidate's rows, measurements and names
     (:func:`_effort_solve`); ``frs``: each candidate's filtered friction regressors per
-    recording, ``groups`` their friction groups.
+    recording, ``groups`` their friction groups; ``factor``: those joints' factors when the
+    caller has them already (any rows with the Gram matrix of ``[Y_j | y_j | C_j^2 ...]``,
+    (6, m, P + 1 + (K - 1) n_groups)).
     """
     Y, yy, _ = first
     off = 0 if has_target else 10  # without a target its phi columns are left out
     Yb = Y[..., off:]
     N, _, P = Yb.shape
     cands = list(frs)
+    if factor is not None:
+        return _coulomb_best(factor, cands, N, P, n_groups, off)
     extra = []
     for vc in cands[1:]:
         E = Y.new_zeros(N, 6, n_groups)
@@ -1515,6 +1565,12 @@ def _coulomb_choice(first: tuple[torch.Tensor, torch.Tensor, list[str]],
         extra.append(E)
     R = torch.linalg.qr(torch.cat((Yb, yy[..., None], *extra), -1).transpose(0, 1),
                         mode="r").R
+    return _coulomb_best(R, cands, N, P, n_groups, off)
+
+
+def _coulomb_best(R: torch.Tensor, cands: list[float], N: int, P: int, n_groups: int,
+                  off: int) -> float:
+    """:func:`_coulomb_choice` on the joints' factors ``R`` (6, m, P + 1 + (K - 1) G)."""
     best_rss, best_vc = math.inf, cands[0]
     for k, vc in enumerate(cands):
         idx = torch.arange(P + 1).expand(6, P + 1).clone()

@@ -28,6 +28,7 @@ __all__ = [
     "_factor",
     "_factor_cond_raw",
     "_group_sum",
+    "row_factor",
 ]
 
 
@@ -98,6 +99,27 @@ class _GroupedFactor(_Factor):
         return (per_block / counts.clamp_min(1.0))[self.group]
 
 
+def row_factor(X: torch.Tensor) -> torch.Tensor:
+    """The triangular factor ``R`` of the rows ``X`` (m, c) (``X = Q R``, ``Q`` with
+    orthonormal columns), (min(m, c), c): not the triangle of ``torch.linalg.qr(X)`` (its
+    rows are those of the live columns' QR, so it is upper-triangular only in them) but
+    the same Gram matrix ``R^T R = X^T X``, which is all that a least squares, a rank
+    decision or a pivoted QR on the rows reads. Columns that are zero in every row are
+    left out of the factorisation (they stay zero in ``R``): a joint's rows of an effort
+    regressor are zero in the columns of the links before it and of the other joints'
+    friction, often half of them, and Householder QR costs ``O(m c^2)``."""
+    m, c = X.shape
+    live = (X != 0).any(0)  # a NaN is not zero: it reaches the QR as it would
+    k = int(live.sum())
+    if k == c:
+        return torch.linalg.qr(X, mode="r").R
+    R = X.new_zeros(min(m, c), c)
+    if k:
+        Rl = torch.linalg.qr(X[:, live], mode="r").R  # (min(m, k), k)
+        R[:len(Rl), live] = Rl
+    return R
+
+
 @dataclass(frozen=True, eq=False)
 class _GroupedRows:
     """Each row group's ``[A_g | b_g]`` compressed once to its triangular factor
@@ -114,7 +136,7 @@ class _GroupedRows:
     def of(cls, A: torch.Tensor, b: torch.Tensor, group: torch.Tensor, n_groups: int
            ) -> _GroupedRows:
         Ab = torch.cat((A, b[:, None]), 1)
-        Rs = tuple(torch.linalg.qr(Ab[group == g], mode="r").R for g in range(n_groups))
+        Rs = tuple(row_factor(Ab[group == g]) for g in range(n_groups))
         return cls(R=Rs, group=group)
 
     def factor(self, w: torch.Tensor) -> _GroupedFactor:

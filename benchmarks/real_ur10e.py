@@ -1,6 +1,6 @@
 """The effort-only route on a real UR10e (joint currents, known 2.805 kg payload).
 
-    .venv/bin/python benchmarks/real_ur10e.py          # ~2-4 min on 2 cores
+    .venv/bin/python benchmarks/real_ur10e.py [--part all|shipped|ablation]  # ~4-6 min
 
 Reads the recordings of ``../shared/reference/real_ur10e/`` (not part of the project; the
 script says so and exits 0 when they are absent), imports them through the command line as
@@ -15,7 +15,12 @@ bare ``urdf/ur10e.urdf`` from ``base`` to ``tool0``) into a temporary folder, an
   motion's kind with the data; the hidden recordings of other days are the real test;
 - the honesty of the std on payload-free recordings: each unloaded excitation run
   identified against the next one as calibration must give a mass of 0 within its std;
-- the time of each ``identify``.
+- the time of each ``identify``;
+- with ``--part ablation`` (or ``all``, the default), the ablation of two effects of the
+  real recordings: the lag of the joint currents behind the motion
+  (:func:`torch_payload.usecases.effort_delay.estimate_effort_delay` on each recording,
+  and the mass with the efforts shifted back by it) and the sampling jitter (the recorded
+  clock against a uniform one, and linear against cubic resampling onto the grid).
 
 The torque constants are the dataset authors' identified drive gains (their README), what a
 user of these files would pass.
@@ -23,6 +28,7 @@ user of these files would pass.
 
 from __future__ import annotations
 
+import argparse
 import itertools
 import json
 import sys
@@ -39,6 +45,11 @@ SHARED = ROOT.parent / "shared" / "reference" / "real_ur10e"
 #: The dataset authors' identified drive gains [N m/A] (real_ur10e/README.md).
 AUTHORS_GAINS = (10.0, 10.6956, 8.4566, 9.0029, 9.48, 10.1232)
 MASS_KG = 2.805
+#: The shifts of the currents [s] whose effect on the route's residual and on the mass the
+#: ablation measures (a positive shift undoes a lag of the currents behind the motion).
+LAG_SCAN_S = (-0.02, -0.01, -0.005, 0.0, 0.005, 0.01, 0.02)
+#: The simulated perturbed units (no lag) on which the lag estimate's bias is measured.
+SIM_UNITS = (1, 2, 3)
 COLUMNS = ("header=none,t=1,q=2:3:4:5:6:7,qd=8:9:10:11:12:13,effort=14:15:16:17:18:19,"
            "target_current=20:21:22:23:24:25,target_moment=26:27:28:29:30:31")
 ROBOT = ["--robot", str(ROOT / "urdf" / "ur10e.urdf"), "--base-frame", "base",
@@ -94,14 +105,13 @@ def _identify(data: Path, cal: Path, **kw: Any) -> dict[str, Any]:
     d = r.to_dict()
     return {"mass_kg": d["mass_kg"], "mass_std": d["std"][0], "com_m": d["com_m"],
             "calibrated": d["calibrated"], "notes": d["notes"],
+            "residual_rms": d.get("fit_quality", {}).get("residual_rms"),
             "time_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
 
 
-def main() -> int:
-    if not SHARED.is_dir():
-        print(f"real_ur10e: {SHARED} is absent; nothing measured (the real recordings are "
-              "not part of the project)")
-        return 0
+def _shipped() -> dict[str, Any]:
+    """The route as shipped: the pair, the halves with a reference, the payload-free runs,
+    the time; writes its README block and returns its part of the result."""
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         t0 = time.perf_counter()
@@ -160,10 +170,8 @@ def main() -> int:
         r["error_pct"] = (100 * (r["mass_kg"] - r["truth_kg"]) / r["truth_kg"]
                           if r["truth_kg"] else None)
         r["z"] = (r["mass_kg"] - r["truth_kg"]) / r["mass_std"]
-    write_result("real_ur10e", {"import_s": import_s, "rows": rows,
-                                "identify_50s_one_thread_s": times,
-                                "identify_50s_one_thread_cpu_s": cpu,
-                                "torque_constants": AUTHORS_GAINS})
+    result = {"import_s": import_s, "rows": rows, "identify_50s_one_thread_s": times,
+              "identify_50s_one_thread_cpu_s": cpu, "torque_constants": AUTHORS_GAINS}
     lines = [
         "## A real UR10e, joint currents only (`real_ur10e.py`)",
         "",
@@ -202,6 +210,290 @@ def main() -> int:
     update_readme("real_ur10e", "\n".join(lines))
     print("\n".join(lines))
     print(json.dumps({"worst_abs_z": worst}))
+    return result
+
+
+def _with_clock(csv: Path, out: Path, clock: str) -> Path:
+    """``csv`` rewritten with another clock: ``uniform`` (the recorded t replaced by the
+    median step times the row number: a log read without its time column), ``uniform_mean``
+    (the same with the mean step) or ``cubic`` (resampled onto the median step's grid by a
+    cubic spline on the recorded t, so that the import's own linear resampling is not
+    used)."""
+    import numpy as np
+
+    a = np.loadtxt(csv, delimiter=",")
+    t = a[:, 0]
+    dt = np.diff(t)
+    if clock == "uniform":
+        a[:, 0] = t[0] + np.median(dt) * np.arange(len(a))
+    elif clock == "uniform_mean":
+        a[:, 0] = t[0] + np.mean(dt) * np.arange(len(a))
+    elif clock == "cubic":
+        from scipy.interpolate import CubicSpline
+
+        step = float(np.median(dt))
+        grid = t[0] + step * np.arange(int(np.floor((t[-1] - t[0]) / step + 1e-9)) + 1)
+        a = np.column_stack((grid, CubicSpline(t, a[:, 1:], axis=0)(grid)))
+    else:
+        raise ValueError(clock)
+    tmp = out.with_suffix(".tmp.csv")
+    np.savetxt(tmp, a, delimiter=",", fmt="%.9g")
+    tmp.replace(out)
+    return out
+
+
+def _masses(load: Path, unload: Path, load_c: Path, unload_c: Path, tmp: Path
+            ) -> dict[str, dict[str, Any]]:
+    """The four identifications the ablation compares: the pair without a reference (both
+    constants) and each half with the other half as the reference (authors' constants)."""
+    la, lb, ua, ub = _halves(load, unload, tmp)
+    return {
+        "pair, authors', no reference": _identify(load, unload),
+        "pair, controller's, no reference": _identify(load_c, unload_c),
+        "half B, reference = half A": _identify(lb, ub, reference=la, reference_mass=MASS_KG,
+                                               reference_calibration=ua),
+        "half A, reference = half B": _identify(la, ua, reference=lb, reference_mass=MASS_KG,
+                                               reference_calibration=ub),
+    }
+
+
+def _brief(est: Any) -> dict[str, Any]:
+    """An :class:`~torch_payload.usecases.effort_delay.EffortDelay` without its residual
+    curve (kept for the pair's estimate only, to keep the result file short)."""
+    d: dict[str, Any] = est.to_dict()
+    return {k: v for k, v in d.items() if k not in ("candidates_s", "rss")}
+
+
+def _ablation() -> dict[str, Any]:
+    """The lag of the currents and the sampling jitter of the real recordings, each effect's
+    size on the mass; writes its README block and returns its part of the result."""
+    import numpy as np
+
+    from torch_payload.datasets import read_dataset, write_dataset
+    from torch_payload.usecases.effort_delay import (
+        REVERSAL_VELOCITY,
+        estimate_effort_delay,
+        shift_effort,
+    )
+
+    robot = {"robot": ROOT / "urdf" / "ur10e.urdf", "base_frame": "base",
+             "sensor_frame": "tool0"}
+    pair = SHARED / "pair_2805g"
+    names = {"load": "ur-20_01_31-load.csv", "unload": "ur-20_01_31-unload.csv"}
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        t0 = time.perf_counter()
+        base = {f"{k}{c}": _import(pair / v, tmp / f"{k}{c}.parquet",
+                                   "controller" if c else None)
+                for k, v in names.items() for c in ("", "_c")}
+        runs = [_import(p, tmp / f"{p.stem}.parquet", "controller")
+                for p in sorted((SHARED / "unloaded").glob("*.csv"))]
+        # the lag, recording by recording (controller's constants: a gain does not move it)
+        delays = []
+        for name, path in [("pair, unloaded", base["unload_c"]),
+                           ("pair, loaded", base["load_c"])] + [(p.stem[3:], p) for p in runs]:
+            c0 = time.process_time()
+            est = estimate_effort_delay(path, **robot)  # type: ignore[arg-type]
+            cpu = time.process_time() - c0
+            every = estimate_effort_delay(path, reversal_velocity=0.0, **robot)  # type: ignore[arg-type]
+            delays.append({"recording": name, **_brief(est), "cpu_s": cpu,
+                           "all_rows": _brief(every)})
+        pair_lag = estimate_effort_delay([base["load_c"], base["unload_c"]], **robot)  # type: ignore[arg-type]
+        # what the same estimate says of simulated units that have no lag at all: the bias
+        # that the effects its model lacks leave (UR5 perturbed units, realistic noise)
+        sim_bias = []
+        for seed in SIM_UNITS:
+            out = tmp / f"sim{seed}.parquet"
+            _cli("simulate", "--dataset", "excitation", "--trajectories", "1", "--seed",
+                 str(seed), "--duration", "20", "--noise", "realistic", "--plant",
+                 "perturbed", "--plant-seed", str(seed), "--out", str(out), "--quiet")
+            est = estimate_effort_delay(out)
+            sim_bias.append({"unit": seed, **_brief(est)})
+        variants: dict[str, dict[str, dict[str, Any]]] = {}
+        keys = ("load", "unload", "load_c", "unload_c")
+        shifts = [(f"currents shifted by {1000 * lag:+.0f} ms", lag) for lag in LAG_SCAN_S]
+        shifts.insert(LAG_SCAN_S.index(0.0), ("as recorded", 0.0))
+        shifts.remove(("currents shifted by +0 ms", 0.0))
+        shifts.append((f"shifted by the pair's estimated lag ({1000 * pair_lag.delay_s:+.1f} "
+                       "ms)", pair_lag.delay_s))
+        lag_of = dict(shifts)
+        for label, lag in shifts:
+            paths = {}
+            for k in keys:
+                ds = shift_effort(read_dataset(base[k]), lag)
+                paths[k] = tmp / f"{k}_lag{len(variants)}.parquet"
+                write_dataset(ds.frame, ds.metadata, paths[k])
+            variants[label] = _masses(*(paths[k] for k in keys), tmp)
+        steps = np.diff(np.loadtxt(pair / names["load"], delimiter=",", usecols=(0,)))
+        for label, clock in (("uniform clock (t = row x median step 10 ms)", "uniform"),
+                             ("uniform clock at the mean step "
+                              f"({1000 * float(np.mean(steps)):.2f} ms)", "uniform_mean"),
+                             ("recorded t, cubic instead of linear resampling", "cubic")):
+            paths = {}
+            for k in keys:
+                csv = _with_clock(pair / names[k.removesuffix("_c")], tmp / f"{k}_{clock}.csv",
+                                  clock)
+                paths[k] = _import(csv, tmp / f"{k}_{clock}.parquet",
+                                   "controller" if k.endswith("_c") else None)
+            variants[label] = _masses(*(paths[k] for k in keys), tmp)
+        wall = time.perf_counter() - t0
+    dts = np.concatenate([np.diff(np.loadtxt(p, delimiter=",", usecols=(0,)))
+                          for p in sorted(SHARED.glob("*/*.csv"))])
+    jitter = {"files": len(list(SHARED.glob("*/*.csv"))), "steps": len(dts),
+              "median_ms": 1000 * float(np.median(dts)), "mean_ms": 1000 * float(np.mean(dts)),
+              "share_10ms": float(np.mean(np.abs(dts - 0.010) < 5e-4)),
+              "share_12ms": float(np.mean(np.abs(dts - 0.012) < 5e-4)),
+              "share_other": float(np.mean((np.abs(dts - 0.010) >= 5e-4)
+                                           & (np.abs(dts - 0.012) >= 5e-4))),
+              "max_ms": 1000 * float(dts.max()), "min_ms": 1000 * float(dts.min())}
+    # whether the recorded t is the sampling instant: qd against the central difference of q
+    # on the recorded t and on a uniform clock
+    qd_err = {}
+    for clock in ("recorded", "uniform"):
+        errs = []
+        for p in sorted(SHARED.glob("*/*.csv")):
+            a = np.loadtxt(p, delimiter=",")
+            t = a[:, 0] if clock == "recorded" else a[0, 0] + np.median(np.diff(a[:, 0])) * \
+                np.arange(len(a))
+            dq = (a[2:, 1:7] - a[:-2, 1:7]) / (t[2:] - t[:-2])[:, None]
+            mid = a[1:-1, 7:13]
+            moving = np.abs(mid) > 0.05
+            errs.append(float(np.sqrt(np.mean((dq - mid)[moving] ** 2))))
+        qd_err[clock] = float(np.median(errs))
+    truth = MASS_KG
+    ref = variants["as recorded"]
+    lines = [
+        "## A real UR10e: the current's lag and the sampling jitter (`real_ur10e.py`, "
+        "ablation)",
+        "",
+        "The lag of the recorded currents behind the motion, per recording "
+        "(`usecases.effort_delay.estimate_effort_delay`: the shift of the efforts that "
+        "minimises the effort route's residual, links, friction, offsets and payload fitted; "
+        "std Newey–West; controller's constants; positive = the current comes later):",
+        "",
+        "| recording | all rows: lag ms | lag ms | std ms | z | residual left | J1 | J2 | J3 |"
+        " J4 | J5 | J6 |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in delays:
+        joints = " | ".join(f"{1000 * a:+.1f} +- {1000 * b:.1f}"
+                            for a, b in zip(r["per_joint_s"], r["per_joint_std_s"], strict=True))
+        a = r["all_rows"]
+        lines.append(f"| {r['recording']} | {1000 * a['delay_s']:+.1f} +- "
+                     f"{1000 * a['std_s']:.1f} | {1000 * r['delay_s']:+.1f} | "
+                     f"{1000 * r['std_s']:.1f}"
+                     f" | {r['z']:+.1f} | {100 * r['rss_ratio']:.1f} % | {joints} |")
+    lag_ms = sorted(1000 * r["delay_s"] for r in delays)
+    all_ms = sorted(1000 * r["all_rows"]["delay_s"] for r in delays)
+    bias = ", ".join(f"unit {r['unit']} {1000 * r['delay_s']:+.1f} +- {1000 * r['std_s']:.1f}"
+                     for r in sim_bias)
+    lines += [
+        "",
+        f"*lag*: the rows near each joint's velocity reversals left out (below "
+        f"{REVERSAL_VELOCITY:g} rad/s, and 0.2 s around); over the {len(delays)} "
+        f"recordings median {float(np.median(lag_ms)):+.1f} ms, {lag_ms[0]:+.1f} to "
+        f"{lag_ms[-1]:+.1f} ms (the pair's two recordings together "
+        f"{1000 * pair_lag.delay_s:+.1f} +- {1000 * pair_lag.std_s:.1f} ms). *all rows*: "
+        f"every row, as the effort route fits: median {float(np.median(all_ms)):+.1f} ms, "
+        f"{all_ms[0]:+.1f} to {all_ms[-1]:+.1f} ms. Per-joint columns: the shift that "
+        "minimises that joint's own residual (reversals left out), +- its std. The same "
+        "estimate on simulated perturbed UR5 units that have no lag (20 s excitation, "
+        f"realistic noise): {bias} ms.",
+        "",
+        f"Sampling: {jitter['steps']:,} steps in {jitter['files']} files, median "
+        f"{jitter['median_ms']:.0f} ms, mean {jitter['mean_ms']:.2f} ms; "
+        f"{100 * jitter['share_10ms']:.0f} % are 10 ms, {100 * jitter['share_12ms']:.0f} % "
+        f"12 ms, {100 * jitter['share_other']:.2f} % other ({jitter['min_ms']:.0f} to "
+        f"{jitter['max_ms']:.0f} ms). The recorded t is the sampling instant: the central "
+        "difference of q on it matches the recorded qd to "
+        f"{qd_err['recorded']:.4f} rad/s rms (median over the files, moving joints), on a "
+        f"uniform clock to {qd_err['uniform']:.4f} rad/s. The import resamples onto the "
+        "median step by linear interpolation on t.",
+        "",
+        "The payload's mass (2.805 kg) under each variant; in brackets the change against "
+        "the recordings as imported. *Residual*: the effort route's own residual (pair, "
+        "controller's constants, no reference; both recordings), the mean over the joints "
+        "of its square against the recordings as imported:",
+        "",
+        "| variant | residual | " + " | ".join(ref) + " |",
+        "|---|---|" + "---|" * len(ref),
+    ]
+    r0 = np.asarray(ref["pair, controller's, no reference"]["residual_rms"])
+    for label, cases in variants.items():
+        rr = np.asarray(cases["pair, controller's, no reference"]["residual_rms"])
+        cells = [f"{float(np.mean((rr / r0) ** 2)):.4f}"]
+        for case, r in cases.items():
+            err = 100 * (r["mass_kg"] - truth) / truth
+            delta = 100 * (r["mass_kg"] - ref[case]["mass_kg"]) / truth
+            cells.append(f"{err:+.2f} %" + ("" if label == "as recorded"
+                                            else f" ({delta:+.2f})"))
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    def moved(labels: list[str], cases: tuple[str, ...]) -> float:
+        """The largest change of the mass [% of the truth] over these variants and cases."""
+        return max(abs(100 * (variants[v][c]["mass_kg"] - ref[c]["mass_kg"]) / truth)
+                   for v in labels for c in cases)
+
+    pair_cases = tuple(c for c in ref if c.startswith("pair"))
+    half_cases = tuple(c for c in ref if c.startswith("half"))
+    near = [v for v, lag in lag_of.items() if v != "as recorded" and abs(lag) <= 0.0101]
+    clocks = [v for v in variants if v.startswith(("uniform", "recorded t"))]
+    best = min((v for v in lag_of), key=lambda v: float(np.mean(
+        (np.asarray(variants[v]["pair, controller's, no reference"]["residual_rms"]) / r0) ** 2)))
+    half_std = max(100 * ref[c]["mass_std"] / truth for c in half_cases)
+    signs = {bool(np.median(lag_ms) > 0), bool(np.median(all_ms) > 0)}
+    lines += [
+        "",
+        "What this says: the lag that the residual prefers "
+        + ("changes sign with the rows fitted (all rows against the reversals left out), so "
+           "a lag of the current reading is not told apart from friction at the velocity "
+           "reversals: **a current lag is not confirmed** on these files"
+           if len(signs) > 1 else "has one sign however the rows are chosen")
+        + f". The route's own residual is lowest at the shift {lag_of[best] * 1000:+.0f} ms "
+        f"of the scan ({best}). Shifts of up to 10 ms either way move the pair's mass by at "
+        f"most {moved(near, pair_cases):.2f} % and a half's by at most "
+        f"{moved(near, half_cases):.2f} % (a half's own std: up to {half_std:.1f} %). The "
+        "jitter is real but the recorded t is the sampling instant, and the import uses it; "
+        f"the clock variants move the pair's mass by at most {moved(clocks, pair_cases):.2f} "
+        f"% and a half's by at most {moved(clocks, half_cases):.2f} %. Neither effect is "
+        "drawn in the simulator's perturbed plant (`sim/plant.py`; its lag can be set, "
+        "`effort_delay_s`).",
+    ]
+    lines += ["", f"Ablation wall time {wall:.0f} s (imports, {len(SIM_UNITS)} simulations, "
+              f"{len(delays) + 1 + len(SIM_UNITS)} lag estimates, {4 * len(variants)} "
+              "identifications; shared 2-core machine)."]
+    update_readme("real_ur10e_ablation", "\n".join(lines))
+    print("\n".join(lines))
+    return {"delays": delays,
+            "pair_delay": pair_lag.to_dict(), "simulated_units_without_lag": sim_bias,
+            "jitter": jitter, "qd_vs_central_difference_rms": qd_err,
+            "masses": {label: {case: {k: r[k] for k in ("mass_kg", "mass_std", "calibrated",
+                                                         "residual_rms")}
+                               for case, r in cases.items()}
+                       for label, cases in variants.items()},
+            "wall_s": wall}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--part", choices=("all", "shipped", "ablation"), default="all",
+                        help="the route as shipped, the ablation of the current's lag and "
+                        "the jitter, or both (default); a part not run keeps its numbers in "
+                        "results/real_ur10e.json")
+    args = parser.parse_args(argv)
+    if not SHARED.is_dir():
+        print(f"real_ur10e: {SHARED} is absent; nothing measured (the real recordings are "
+              "not part of the project)")
+        return 0
+    from _common import RESULTS
+
+    old = RESULTS / "real_ur10e.json"
+    result: dict[str, Any] = json.loads(old.read_text()) if old.exists() else {}
+    result.pop("machine", None)
+    if args.part in ("all", "shipped"):
+        result.update(_shipped())
+    if args.part in ("all", "ablation"):
+        result["ablation"] = _ablation()
+    write_result("real_ur10e", result)
     return 0
 
 

@@ -47,3 +47,35 @@ def test_check_finite_shortcut_misses_nothing_and_refuses_nothing_finite() -> No
                    (torch.tensor([1e308, 1e308, float("nan")], dtype=torch.float64), 1)):
         with pytest.raises(ValueError, match=f"found {n} NaN/inf of 3"):
             check_finite("x", bad)
+
+
+def test_identify_from_row_factors_equals_identify_from_the_rows() -> None:
+    """``identify(..., row_factors=...)``: the weighted passes start from the caller's
+    compressed rows; the estimate, its covariance and the residual diagnostics are those
+    of the plain call, for every method."""
+    from torch_payload.rigid_body.identification import IdentificationError, identify
+
+    g = torch.Generator().manual_seed(11)
+    N, k, p = 400, 3, 12
+    Y = torch.randn(N, k, p, generator=g, dtype=torch.float64)
+    Y[:, 2, 5:8] = 0.0  # a row type that does not see some unknowns
+    x = torch.randn(p, generator=g, dtype=torch.float64)
+    y = (Y @ x) + torch.randn(N, k, generator=g, dtype=torch.float64) * torch.tensor(
+        [0.1, 0.5, 0.02], dtype=torch.float64)
+    factors = [row_factor(torch.cat((Y[:, j], y[:, j, None]), 1)) for j in range(k)]
+    for method in ("ols", "tls", "consistent"):
+        ref = identify(Y, y, method=method, correlation_lags=3)  # type: ignore[arg-type]
+        got = identify(Y, y, method=method, correlation_lags=3,  # type: ignore[arg-type]
+                       row_factors=factors)
+        torch.testing.assert_close(got.parameters.phi, ref.parameters.phi, rtol=1e-9,
+                                   atol=1e-12)
+        torch.testing.assert_close(got.covariance, ref.covariance, rtol=1e-8, atol=1e-14)
+        torch.testing.assert_close(got.noise_std, ref.noise_std, rtol=1e-9, atol=1e-14)
+    with pytest.raises(IdentificationError, match="expected 3 tensors"):
+        identify(Y, y, row_factors=factors[:2])
+    with pytest.raises(IdentificationError, match="shape \\(m, 13\\)"):
+        identify(Y, y, row_factors=[f[:, :-1] for f in factors])
+    with pytest.raises(IdentificationError, match="not both"):
+        identify(Y, y, row_factors=factors, weights=torch.ones(k, dtype=torch.float64))
+    with pytest.raises(IdentificationError, match="offsets"):
+        identify(Y, y, row_factors=factors, offsets=True)

@@ -24,7 +24,18 @@ real UR5 differs from its URDF; ``--plant perturbed --plant-seed K`` simulates o
   by 13 %; the earlier +-5 % was an assumption that real data did not bear out); and a
   torque ripple of amplitude U[0.2, 1] % of the
   joint's rated torque at the 6th harmonic of the motor angle (gear ratio 101, the
-  URDF's assumption), acting on the joint but not seen in the current.
+  URDF's assumption), acting on the joint but not seen in the current. A current-loop
+  lag (the effort recorded at ``t`` being the torque of ``t - effort_delay_s``) can be set
+  (``effort_delay_s``, :meth:`PlantParameters.recorded_effort`) but is not drawn: on the
+  real UR10e (``benchmarks/real_ur10e.py``, ablation) the shift of the currents that
+  minimises the effort model's residual was +2.2 to +12.4 ms with every row and -6.6 to
+  +2.9 ms (median -4.4) with the rows near velocity reversals left out, so a lag of the
+  current reading is not told apart from friction at the reversals; shifts of up to 10 ms
+  either way
+  moved the pair's mass by at most 0.18 % and a half's by at most 1.0 %. The sampling
+  jitter of those recordings (steps of 10 or 12 ms) is not simulated either: their clock
+  is the sampling instant and the import resamples on it (read on a uniform clock
+  instead, the mass moved by at most 0.41 %).
 - **Gripper**: its real mass x U[0.95, 1.05] of the datasheet's 0.925 kg, centre of mass
   moved by up to +-5 mm, inertias x U[0.8, 1.2].
 - **F/T sensor**: the offset drifts linearly during a recording, up to +-0.3 N and
@@ -61,6 +72,7 @@ EFFECTS: dict[str, tuple[str, ...]] = {
     "friction": ("coulomb_scale", "viscous_scale"),
     "stribeck": ("stribeck_ratio", "stribeck_velocity"),
     "motor_gain": ("torque_gain",),
+    "effort_delay": ("effort_delay_s",),
     "load_friction": ("load_friction",),
     "ripple": ("ripple_fraction", "ripple_phase"),
     "gripper": ("gripper_mass_scale", "gripper_com_offset", "gripper_inertia_scale"),
@@ -93,6 +105,11 @@ class PlantParameters:
     gripper_com_offset: tuple[float, ...] = (0.0,) * 3
     gripper_inertia_scale: tuple[float, ...] = (1.0,) * 3
     ft_drift_per_s: tuple[float, ...] = (0.0,) * 6
+    #: the current loop's lag [s]: the recorded effort is the torque ``effort_delay_s``
+    #: earlier (:meth:`recorded_effort`); 0 in every unit that :meth:`make` draws (the
+    #: module docstring says why); set it with ``dataclasses.replace``. A new draw goes
+    #: after the others, so that the units of every seed keep their effects.
+    effort_delay_s: float = 0.0
 
     @classmethod
     def make(cls, kind: str = "nominal", seed: int = 0) -> PlantParameters:
@@ -168,6 +185,22 @@ class PlantParameters:
             out = out - (np.asarray(self.load_friction) * np.abs(torque)
                          * np.tanh(qd / LOAD_FRICTION_VELOCITY))
         return out
+
+    def recorded_effort(self, t: np.ndarray, t_torque: np.ndarray, torque: np.ndarray
+                        ) -> np.ndarray:
+        """The efforts the unit records at times ``t`` (n,) [s]: the motor torque
+        ``torque`` (m, 6) [N m], known at times ``t_torque`` (m,) (the physics steps),
+        taken ``effort_delay_s`` earlier (linear interpolation; before the first step, the
+        first value: the arm starts at rest) and read through the drive gains,
+        ``torque_gain * torque(t - effort_delay_s)``, (n, 6) [N m]."""
+        gain = np.asarray(self.torque_gain)
+        ts = np.asarray(t, dtype=np.float64) - self.effort_delay_s
+        at = np.searchsorted(t_torque, ts)
+        if np.array_equal(t_torque[np.minimum(at, len(t_torque) - 1)], ts):
+            return torque[at] * gain  # on the steps (no lag): the values as they are
+        late = np.stack([np.interp(ts, t_torque, torque[:, j]) for j in range(torque.shape[1])],
+                        1)
+        return late * gain
 
     def ft_drift(self, trajectory_id: int, t: np.ndarray) -> np.ndarray:
         """The F/T offset drift [N, N m] at times ``t`` (n,) of trajectory ``trajectory_id``."""

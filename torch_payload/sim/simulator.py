@@ -163,7 +163,9 @@ class Simulator:
         joints do not model) act as applied joint torques,
         evaluated along a first pass of the same trajectory (one fixed-point iteration:
         the tracking controller keeps the two passes' states within milliradians), and
-        the recorded effort is the motor's current reading, ``torque_gain * torque``.
+        the recorded effort is the motor's current reading, ``torque_gain * torque``,
+        ``effort_delay_s`` late (:meth:`~torch_payload.sim.plant.PlantParameters.
+        recorded_effort`).
         """
         m, d = self.plant.model, self._data
         ctrl, q_ref = self.controls(traj)
@@ -187,7 +189,8 @@ class Simulator:
                 int(sig.mjSTATE_CTRL | sig.mjSTATE_QFRC_APPLIED))
         k = np.arange(0, nstep, self.decimation)
         qdd = (qvel[k + 1] - qvel[k]) / self.timestep
-        effort = sensor[k, self.plant.effort_slice] * np.asarray(self.unit.torque_gain)
+        effort = self.unit.recorded_effort(k * self.timestep, np.arange(nstep) * self.timestep,
+                                           sensor[:, self.plant.effort_slice])
         return Recording(
             t=k * self.timestep, q=qpos[k], qd=qvel[k], qdd=qdd,
             effort=effort, wrench=sensor[k, self.plant.ft_slice],

@@ -1465,8 +1465,9 @@ def _effort_solve(dyn: RobotDynamics, recordings: list[_EffortRecording], method
     off = 0 if has_target else 10  # without a target its phi columns are left out
     sel = kept[off:] + list(range(P, R.shape[-1]))  # kept columns, y, the extra Coulomb
     Y = Y[..., kept]
-    vc = _coulomb_choice((Y, yy, names), frs, [r.friction_group for r, *_ in common],
-                         n_groups, has_target=has_target, factor=R[..., sel])
+    # the choice, and the chosen rows' factors: the solve's weighted passes start from them
+    vc, Rk = _coulomb_best(R[..., sel], list(frs), n_tot, len(sel) - 1 - (len(cands) - 1)
+                           * n_groups, n_groups, off)
     if vc != vc0:
         for rows_i, c0, fr in coulomb_cols(vc):
             Y[rows_i, :, c0:c0 + 12] = fr
@@ -1474,7 +1475,7 @@ def _effort_solve(dyn: RobotDynamics, recordings: list[_EffortRecording], method
         res = _plain_fit(Y[..., 10:], yy, names, recordings[0].sig)
     else:
         res = identify(Y, yy, method=method,  # type: ignore[arg-type]
-                       extra_names=names, correlation_lags=lags)
+                       extra_names=names, correlation_lags=lags, row_factors=list(Rk))
     gains: dict[str, Any] = {"calibrated_joints": [j + 1 for j in gain_joints]}
     if gain_joints:
         ex = res.extra
@@ -1554,7 +1555,7 @@ def _coulomb_choice(first: tuple[torch.Tensor, torch.Tensor, list[str]],
     N, _, P = Yb.shape
     cands = list(frs)
     if factor is not None:
-        return _coulomb_best(factor, cands, N, P, n_groups, off)
+        return _coulomb_best(factor, cands, N, P, n_groups, off)[0]
     extra = []
     for vc in cands[1:]:
         E = Y.new_zeros(N, 6, n_groups)
@@ -1565,13 +1566,14 @@ def _coulomb_choice(first: tuple[torch.Tensor, torch.Tensor, list[str]],
         extra.append(E)
     R = torch.linalg.qr(torch.cat((Yb, yy[..., None], *extra), -1).transpose(0, 1),
                         mode="r").R
-    return _coulomb_best(R, cands, N, P, n_groups, off)
+    return _coulomb_best(R, cands, N, P, n_groups, off)[0]
 
 
 def _coulomb_best(R: torch.Tensor, cands: list[float], N: int, P: int, n_groups: int,
-                  off: int) -> float:
-    """:func:`_coulomb_choice` on the joints' factors ``R`` (6, m, P + 1 + (K - 1) G)."""
-    best_rss, best_vc = math.inf, cands[0]
+                  off: int) -> tuple[float, torch.Tensor]:
+    """:func:`_coulomb_choice` on the joints' factors ``R`` (6, m, P + 1 + (K - 1) G): the
+    chosen smoothing and its rows' factors ``[Y_j | y_j]`` (6, m, P + 1)."""
+    best_rss, best_vc, best_R = math.inf, cands[0], R[..., :P + 1]
     for k, vc in enumerate(cands):
         idx = torch.arange(P + 1).expand(6, P + 1).clone()
         if k > 0:
@@ -1582,8 +1584,8 @@ def _coulomb_best(R: torch.Tensor, cands: list[float], N: int, P: int, n_groups:
         _, _, rss = _weighted_passes(Rk, N)
         total = float(((rss / N).sqrt() ** 2).sum())
         if total < best_rss:
-            best_rss, best_vc = total, vc
-    return best_vc
+            best_rss, best_vc, best_R = total, vc, Rk
+    return best_vc, best_R
 
 
 #: Relative size of a pivot below which a column adds no rank (rounding and the

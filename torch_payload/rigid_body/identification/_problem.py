@@ -77,6 +77,8 @@ class _Problem:
     user_sqrtw: torch.Tensor | None  # (M,) sqrt of user weights
     recordings: tuple[_Recording, ...]
     lags: int = 0  # residual correlation length in samples (Newey–West covariance)
+    #: each row type's [A_g | b_g] compressed by the caller (any rows with their Gram matrix)
+    row_factors: tuple[torch.Tensor, ...] | None = None
 
     @property
     def p(self) -> int:
@@ -218,8 +220,31 @@ def _check_lags(lags: object) -> int:
     return lags
 
 
+def _check_row_factors(row_factors: object, k: int, p: int, weights: object
+                       ) -> tuple[torch.Tensor, ...] | None:
+    if row_factors is None:
+        return None
+    if weights is not None:
+        raise IdentificationError(
+            "row_factors: the compressed rows are unweighted; pass either weights or "
+            "row_factors, not both")
+    items: list[object] = (list(row_factors) if isinstance(row_factors, (list, tuple))
+                           else [])
+    if (len(items) != k
+            or not all(isinstance(R, torch.Tensor) and R.dim() == 2 and R.shape[1] == p + 1
+                       for R in items)):
+        found = ([tuple(R.shape) if isinstance(R, torch.Tensor) else type(R).__name__
+                  for R in items] if isinstance(row_factors, (list, tuple))
+                 else type(row_factors).__name__)
+        raise IdentificationError(
+            f"row_factors: expected {k} tensors (one per row type) of shape (m, {p + 1}) "
+            f"(the row type's [Y | y] compressed), got {found}")
+    return tuple(R.to(torch.float64) for R in items if isinstance(R, torch.Tensor))
+
+
 def _single_problem(
-    Y: object, y: object, extra_names: Sequence[str] | None, weights: object, lags: int = 0
+    Y: object, y: object, extra_names: Sequence[str] | None, weights: object, lags: int = 0,
+    row_factors: object = None,
 ) -> _Problem:
     A, b, N, k, flat = _parse(Y, y)
     A3 = A if flat else A.reshape(N, k, -1)
@@ -231,4 +256,5 @@ def _single_problem(
         bodies=(0,), exact=_offset_mask(A3, k), user_sqrtw=_user_sqrtw(weights, N, k, flat),
         recordings=(_Recording(rows=slice(0, M), n_samples=N, k=k, group0=0),),
         lags=_check_lags(lags),
+        row_factors=_check_row_factors(row_factors, k, int(A.shape[1]), weights),
     )

@@ -93,8 +93,9 @@ def _result(problem: _Problem, sol: _Solution, *, phi_col: int, extra_cols: Sequ
 
 
 def _single(Y: object, y: object, method: str, extra_names: Sequence[str] | None,
-            weights: object, lags: int = 0, **kw: Any) -> IdentificationResult:
-    problem = _single_problem(Y, y, extra_names, weights, lags)
+            weights: object, lags: int = 0, row_factors: object = None,
+            **kw: Any) -> IdentificationResult:
+    problem = _single_problem(Y, y, extra_names, weights, lags, row_factors)
     sol = _run(problem, method, "Y", **kw)
     p = problem.p
     return _result(problem, sol, phi_col=0, extra_cols=range(10, p),
@@ -278,6 +279,7 @@ def identify(
     extra_names: Sequence[str] | None = None,
     weights: torch.Tensor | None = None,
     correlation_lags: int = 0,
+    row_factors: Sequence[torch.Tensor] | None = None,
 ) -> IdentificationResult:
     """Identify phi (and extras) with ``method`` ``"ols"``, ``"tls"`` or ``"consistent"``.
 
@@ -288,9 +290,21 @@ def identify(
             needs the (N, k, p) form.
         extra_names, weights, correlation_lags: as :func:`solve_ols` (``extra_names`` for
             the columns of Y after phi, not counting the offsets added here).
+        row_factors: when the caller has them, each row type's rows ``[Y[:, j] | y[:, j]]``
+            compressed by an orthogonal transform (k tensors (m_j, p + 1): a QR factor, or
+            any rows with the same Gram matrix); the weighted passes then start from them
+            instead of compressing the rows again (the same solution, to rounding). Not
+            with ``weights`` or ``offsets``.
     """
     if method not in _METHODS:
         raise IdentificationError(f"method: expected one of {_METHODS}, got {method!r}")
+    if row_factors is not None:
+        if offsets:
+            raise IdentificationError(
+                "row_factors: they compress the rows as given; with offsets=True the "
+                "offsets' columns are not in them (add them to Y with with_offsets first)")
+        return _single(Y, y, method, extra_names, weights, correlation_lags,
+                       row_factors=row_factors)
     if offsets:
         Yt = _as_float64("Y", Y)
         if extra_names is None and Yt.dim() == 3:

@@ -71,9 +71,12 @@ def _wls(problem: _Problem, name: str) -> tuple[_Solution, _Factor, torch.Tensor
     sw0 = problem.user_sqrtw if problem.user_sqrtw is not None else torch.ones(M, dtype=A.dtype)
     # with one weight per row type, each type's rows are compressed once (many rows, few
     # types: the passes then factorise a few hundred rows, not M)
-    grouped = (_GroupedRows.of(A, b, problem.group, problem.n_groups)
-               if problem.user_sqrtw is None and M > GROUPED_MIN_RATIO * problem.n_groups * p
-               else None)
+    if problem.row_factors is not None:  # compressed by the caller already
+        grouped: _GroupedRows | None = _GroupedRows(R=problem.row_factors, group=problem.group)
+    else:
+        grouped = (_GroupedRows.of(A, b, problem.group, problem.n_groups)
+                   if problem.user_sqrtw is None and M > GROUPED_MIN_RATIO * problem.n_groups * p
+                   else None)
 
     def weighted(sw_group: torch.Tensor | None, sw_rows: torch.Tensor
                  ) -> tuple[_Factor, torch.Tensor]:

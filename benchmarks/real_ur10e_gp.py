@@ -27,15 +27,15 @@ script says so and exits 0 when they are absent). Steps:
 4. **The payload through the learned model**: on the pair's loaded run, measured efforts
    minus the calibrated GP's prediction of the robot alone are the payload's joint
    torques; its mass and first moment (4 parameters; the inertia is not identifiable on
-   these runs) are regressed from them with the payload joint-torque regressor
-   (:meth:`~torch_payload.kinematics.ChainDynamics.payload_regressor`), both sides
-   low-passed at 10 Hz as ``identify`` does. The std is the least-squares std of the
-   filtered residuals (times the filter's variance inflation) with the controller's
-   gain uncertainty added as ``identify`` adds it (5 % per joint, acting on the isolated
-   torques: the GP learnt the robot in the same recorded units). Beside it the physics
-   route, ``identify --source effort`` with the unloaded run as calibration (as
-   ``benchmarks/real_ur10e.py``); and the same isolation on the unloaded run itself
-   (truth 0).
+   these runs) are regressed from them with the payload joint-torque regressor, both
+   sides low-passed at 10 Hz as ``identify`` does
+   (:func:`torch_payload.usecases.effort_isolation.isolate_payload`). Its std sums the
+   noise (Newey–West over the run's residuals), the controller's gain uncertainty (5 % per
+   joint) and the GP's calibrated error, correlated as its posterior says; the white std
+   of before is kept beside it. Beside it the calibrated physics alone (its validation
+   run's rms as its variance), the physics route, ``identify --source effort`` with the
+   unloaded run as calibration (as ``benchmarks/real_ur10e.py``); and the same isolation
+   on the unloaded run itself (truth 0).
 5. **Replay**: the loaded run streamed through the calibrated GP one sample at a time
    (its precomputed fast path, mean and variance), latency per sample. ``torch-payload
    live`` cannot do this: it simulates new trajectories and needs a wrench model.
@@ -116,8 +116,8 @@ def fit(prior: str, root: Path, max_epochs: int | None) -> tuple[Path, float]:
     return (best[-1] if best else folder / "last.ckpt"), wall
 
 
-def _test_files() -> tuple[list[Path], list[Path]]:
-    """The config's training and test files (its file split, its seed)."""
+def _test_files() -> tuple[list[Path], list[Path], list[Path]]:
+    """The config's training, test and validation files (its file split, its seed)."""
     import yaml
 
     from torch_payload.lightning import PayloadDataModule
@@ -129,7 +129,9 @@ def _test_files() -> tuple[list[Path], list[Path]]:
     dm.setup("fit")
     test = sorted({s for s, _ in dm.split_trajectories("test")})
     train = sorted({s for s, _ in dm.split_trajectories("train")})
-    return [dm.paths[i] for i in train], [dm.paths[i] for i in test]
+    val = sorted({s for s, _ in dm.split_trajectories("val")})
+    return ([dm.paths[i] for i in train], [dm.paths[i] for i in test],
+            [dm.paths[i] for i in val])
 
 
 def _xy(paths: list[Path]) -> tuple[Any, Any, Any]:
@@ -153,56 +155,32 @@ def _scores(pred: Any, y: Any) -> dict[str, list[float]]:
     return {"rmse_Nm": rmse.tolist(), "r2": r2.tolist()}
 
 
-def isolate(tau: Any, frame: Any, chain: Any) -> dict[str, Any]:
-    """Mass and first moment of a payload from its joint torques ``tau: (N, 6)``: the longest
-    trajectory of ``frame``, regressor and torques low-passed at :data:`CUTOFF_HZ`, each
-    joint weighted by its residual rms; std with the filter's inflation and the gains'."""
-    import numpy as np
-    import torch
+class _PhysicsAlone:
+    """The calibrated physics as an effort model for :func:`isolate_payload`: its mean, and
+    each joint's squared rms on the config's validation run (a run neither trained on nor
+    isolated) as a constant variance; without a GP posterior the isolation correlates it
+    over its Newey–West bandwidth only (see its module doc)."""
 
-    from torch_payload.signal import filter_variance_inflation, lowpass
+    def __init__(self, prior: Any, x_val: Any, y_val: Any) -> None:
+        import torch
 
-    tid = frame["trajectory_id"].to_numpy()
-    longest = max(np.unique(tid), key=lambda k: int((tid == k).sum()))
-    rows = torch.from_numpy(np.flatnonzero(tid == longest))
-    sel = frame.iloc[rows.numpy()]
-    t = sel["t"].to_numpy()
-    rate = 1.0 / float(np.median(np.diff(t)))
-    cols = [[f"{g}_{j}" for j in range(1, 7)] for g in ("q", "qd", "qdd")]
-    q, qd, qdd = (torch.from_numpy(sel[c].to_numpy("float64", copy=True)) for c in cols)
-    Y = chain.payload_regressor(q, qd, qdd)[..., :4]  # (N, 6, 4): m, m c
-    Yf = lowpass(Y, rate, CUTOFF_HZ, axis=0)
-    yf = lowpass(tau[rows], rate, CUTOFF_HZ, axis=0)
-    # the first and last second carry the filter's edge effects
-    m = int(rate)
-    Yf, yf = Yf[m:-m], yf[m:-m]
-    w = torch.ones(6, dtype=torch.float64)
-    for _ in range(2):
-        A = (Yf * w[None, :, None]).reshape(-1, 4)
-        x = torch.linalg.lstsq(A, (yf * w).reshape(-1, 1)).solution[:, 0]
-        r = yf - Yf @ x
-        w = 1.0 / r.square().mean(0).sqrt().clamp_min(1e-12)
-    A = (Yf * w[None, :, None]).reshape(-1, 4)
-    s2 = float(((yf - Yf @ x) * w).square().sum()) / max(A.shape[0] - 4, 1)
-    infl = filter_variance_inflation(rate, CUTOFF_HZ, zero_phase=True)
-    AtA_inv = torch.linalg.inv(A.T @ A)
-    cov = AtA_inv * s2 * infl
-    # a drive-gain error d_j scales all of joint j's recorded effort; the GP learnt the robot
-    # alone in the same recorded units, so what it leaves in the payload's torques is d_j
-    # times their own joint-j column: its image in x (identify's sensitivity, on these rows)
-    sens = []
-    for j in range(6):
-        col = torch.zeros_like(yf)
-        col[:, j] = yf[:, j]
-        sens.append(AtA_inv @ (A.T @ (col * w).reshape(-1)))
-    S = torch.stack(sens, 1)
-    cov = cov + GAIN_STD ** 2 * S @ S.T
-    std = cov.diagonal().sqrt()
-    mass = float(x[0])
-    com = (x[1:] / x[0]).tolist() if abs(mass) > 1e-6 else [float("nan")] * 3
-    return {"mass_kg": mass, "mass_std": float(std[0]), "com_m": com,
-            "first_moment_kgm": x[1:].tolist(), "first_moment_std": std[1:].tolist(),
-            "rows": len(yf)}
+        self.prior = prior
+        with torch.no_grad():
+            self.var = (prior(x_val) - y_val).square().mean(0)
+
+    def predict(self, x: Any) -> tuple[Any, Any]:
+        mean = self.prior(x)
+        return mean, self.var.expand_as(mean).clone()
+
+
+def isolate(frame: Any, model: Any, chain: Any) -> dict[str, Any]:
+    """The payload of the longest trajectory of ``frame`` through ``model``
+    (:func:`torch_payload.usecases.effort_isolation.isolate_payload`, 10 Hz, the
+    controller's gains' 5 %)."""
+    from torch_payload.usecases.effort_isolation import isolate_payload
+
+    return isolate_payload(frame, model, chain, cutoff_hz=CUTOFF_HZ,
+                           gain_std=GAIN_STD).to_dict()
 
 
 def replay(model: Any, x: Any) -> dict[str, Any]:
@@ -254,11 +232,11 @@ def main(argv: list[str] | None = None) -> int:
     from torch_payload.models import RigidBodyPrior, resolve_features
     from torch_payload.usecases.identify import identify_payload
 
-    train_files, test_files = _test_files()
+    train_files, test_files, val_files = _test_files()
     unseen = [*test_files, DATA / f"{UNLOADED}.parquet"]
     x_te, y_te, _frame_te = _xy(unseen)
-    x_ld, y_ld, frame_ld = _xy([DATA / f"{LOADED}.parquet"])
-    x_ul, y_ul, frame_ul = _xy([DATA / f"{UNLOADED}.parquet"])
+    x_ld, _, frame_ld = _xy([DATA / f"{LOADED}.parquet"])
+    _, _, frame_ul = _xy([DATA / f"{UNLOADED}.parquet"])
     load = os.getloadavg()
     models: dict[str, Any] = {}
     fit_s: dict[str, float] = {}
@@ -287,13 +265,12 @@ def main(argv: list[str] | None = None) -> int:
             sc["within_2sigma_uncalibrated"] = own.tolist()
             sc["std_scale"] = model.gp.std_scale.tolist()
             rows[f"GP, prior {prior}"] = sc
+        x_va, y_va, _ = _xy(val_files)
+        physics = _PhysicsAlone(cal.gp.prior, x_va, y_va)
         iso = {}
-        for name, (x, y, frame) in {"loaded": (x_ld, y_ld, frame_ld),
-                                    "unloaded (truth 0)": (x_ul, y_ul, frame_ul)}.items():
-            tau = y - cal.predict(x)[0]
-            iso[f"GP calibrated, {name}"] = isolate(tau, frame, cal.gp.prior)
-            tau_phys = y - cal.gp.prior(x)
-            iso[f"calibrated physics, {name}"] = isolate(tau_phys, frame, cal.gp.prior)
+        for name, frame in {"loaded": frame_ld, "unloaded (truth 0)": frame_ul}.items():
+            iso[f"GP calibrated, {name}"] = isolate(frame, cal, cal.gp.prior)
+            iso[f"calibrated physics, {name}"] = isolate(frame, physics, cal.gp.prior)
     t1 = time.perf_counter()
     phys = identify_payload(DATA / f"{LOADED}.parquet", calibration=DATA / f"{UNLOADED}.parquet",
                             source="effort", robot=URDF, base_frame="base",
@@ -307,6 +284,7 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(threads)
     result = {
         "train_files": [p.name for p in train_files], "test_files": [p.name for p in unseen],
+        "val_files": [p.name for p in val_files],
         "test_rows": len(x_te), "train_rows": int(models["none"].num_data),
         "fit_s": fit_s, "import_s": import_s, "load_avg_at_fit": load,
         "max_epochs": args.max_epochs, "checkpoint_judged": chosen, "scores": rows,
@@ -364,15 +342,27 @@ def table(r: dict[str, Any]) -> str:
                 lines.append(f"| {prior}: std scale | "
                              + " | ".join(f"{v:.2f}" for v in s["std_scale"]) + " |")
     lines += ["", "The 2.805 kg payload of the pair's loaded run (mass and first moment "
-              "from the isolated joint torques; std with 5 % per drive gain):", "",
-              "| route | mass kg | std kg | error | com mm |", "|---|---|---|---|---|"]
+              "from the isolated joint torques, "
+              "`torch_payload.usecases.effort_isolation.isolate_payload`). Its std sums "
+              "Newey–West over the run's residuals (the noise through the 10 Hz filter; "
+              "bandwidth from the data), 5 % per drive gain and the model's calibrated "
+              "error correlated as the GP's posterior says (the calibrated physics alone: "
+              "its validation run's rms, correlated over the bandwidth only); `white std` "
+              "is the std of before (white residuals times the filter's inflation), "
+              "shown for comparison, with its |z|:", "",
+              "| route | mass kg | std kg | error | \\|z\\| | white std kg | \\|z\\| white "
+              "| com mm |", "|---|---|---|---|---|---|---|---|"]
     for name, v in r["isolation"].items():
         truth = 0.0 if "truth 0" in name else MASS_KG
         err = (f"{1000 * v['mass_kg']:+.0f} g" if truth == 0
                else f"{100 * (v['mass_kg'] - truth) / truth:+.1f} %")
         com = ", ".join(f"{1000 * c:.0f}" for c in v["com_m"]) if truth else "–"
+        z = abs(v["mass_kg"] - truth) / v["mass_std"]
+        white = v.get("mass_std_white")
+        wcells = ("– | –" if white is None else
+                  f"{white:.3f} | {abs(v['mass_kg'] - truth) / white:.1f}")
         lines.append(f"| {name} | {v['mass_kg']:.3f} | {v['mass_std']:.3f} | {err} | "
-                     f"{com} |")
+                     f"{z:.2f} | {wcells} | {com} |")
     rep = r["replay"]
     lines += ["", f"Replay of the loaded run through the calibrated GP, one sample at a time "
               f"(fast path, mean + variance, one thread): {rep['samples']} samples, median "

@@ -6,6 +6,8 @@ simulates or predicts).
   F/T sensor or the joint efforts (:func:`identify_payload`).
 - :mod:`~torch_payload.usecases.effort_delay`: the lag of the recorded efforts behind the
   motion, estimated and undone (:func:`estimate_effort_delay`, :func:`shift_effort`).
+- :mod:`~torch_payload.usecases.effort_isolation`: the payload isolated through a learned
+  effort model, its std with the model's correlated error (:func:`isolate_payload`).
 - :mod:`~torch_payload.usecases.online`: the same sample by sample, causal, with payload
   change detection (:func:`run_online`).
 - :mod:`~torch_payload.usecases.tare`: re-zero a drifting F/T sensor at rest

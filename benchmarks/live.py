@@ -16,7 +16,10 @@ For each dataset kind (``cartesian``, ``cartesian_oc``) and plant:
   trajectories for every model; the Newton–Euler baseline's gripper is identified from a
   20 s gripper-only excitation of the same plant (it knows no ground truth either);
 - every variant's effort and wrench models run in series on one sample at a time (the
-  precomputed fast path, one thread): effort R^2 (gripper-only run), wrench R^2 against the
+  predictor ``live`` runs, ``LivePredictor``: the deployed TorchScript GPs with their bounded
+  rank-32 float32 variance, the physics prior by compiled straight-line code; one thread, the
+  garbage collector paused; the older paths timed beside it on 2,000 samples of the same
+  run): effort R^2 (gripper-only run), wrench R^2 against the
   gripper's wrench, isolation RMSE (measured minus predicted against the payload's true
   wrench; force and torque, the RMS over the three axes) without and with the payload,
   the payload identified from the isolated wrench (OLS with offsets, as ``torch-payload
@@ -44,6 +47,7 @@ import argparse
 import csv
 import json
 import logging
+import os
 import sys
 import time
 import warnings
@@ -63,7 +67,13 @@ from torch_payload.kinematics import SensorKinematics
 from torch_payload.models import NewtonEulerPredictor, SerialPredictor, regression_metrics
 from torch_payload.models.features import InputPreprocessing
 from torch_payload.rigid_body import InertialParameters, identify, predict_wrench, regressor
-from torch_payload.usecases.live import check_models, payload_from_isolated, stream
+from torch_payload.usecases.live import (
+    LivePredictor,
+    check_models,
+    deployed_predictor,
+    payload_from_isolated,
+    stream,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 STUDY_CSV = REPO.parent / "shared" / "reference" / "study_results.csv"
@@ -261,9 +271,15 @@ def _payload_from(isolated: torch.Tensor, regressor_rows: torch.Tensor, *, offse
     return identify(regressor_rows, isolated.to(torch.float64), offsets=offsets).parameters
 
 
-def evaluate(serial: SerialPredictor, baseline: NewtonEulerPredictor, live_path: Path,
+#: Samples of the gripper-only live file on which the other serial paths are timed beside
+#: live's (the first ones; 2,000 give a p99 from 20 samples over it)
+COMPARE_SAMPLES = 2000
+
+
+def evaluate(serial: Any, baseline: NewtonEulerPredictor, live_path: Path,
              kin: SensorKinematics, urdf_effort: Any = None, *, twin: Path | None = None,
-             offsets_known: bool = False, inputs: str = "recorded") -> dict[str, Any]:
+             offsets_known: bool = False, inputs: str = "recorded",
+             compare: dict[str, tuple[Any, bool]] | None = None) -> dict[str, Any]:
     """Stream one live file; the metrics of ``torch-payload live`` for both predictors.
 
     ``urdf_effort``: the nominal URDF's joint-torque model (a ``RigidBodyPrior`` on the
@@ -272,14 +288,32 @@ def evaluate(serial: SerialPredictor, baseline: NewtonEulerPredictor, live_path:
     payload's true wrench. ``offsets_known``: the file was re-zeroed at rest; the payload
     from the isolated wrench then comes from ``live``'s batch route without offsets
     (``mass_error_pct``; the OLS with offsets stays beside it as ``mass_error_pct_ols``).
-    ``inputs``: the GPs' input preprocessing, rebuilt sample by sample.
+    ``inputs``: the GPs' input preprocessing, rebuilt sample by sample. ``serial`` runs
+    with its variance (``LivePredictor``: what ``live`` runs). ``compare``: other serial
+    predictors ``name -> (predictor, variance)`` timed on the first
+    :data:`COMPARE_SAMPLES` samples in the same run, alternating with ``serial`` there
+    (``latency_compare_ms``).
     """
     ds = read_dataset(live_path)
     sensors = torch.from_numpy(ds.frame[list(SENSOR_COLUMNS)].to_numpy(dtype=np.float64,
                                                                        copy=True))
-    res = stream(serial, baseline, sensors,
-                 inputs=InputPreprocessing(inputs).stream(ds.metadata.sample_rate_hz),
-                 trajectory_id=ds.frame["trajectory_id"].to_numpy())
+    tids = ds.frame["trajectory_id"].to_numpy()
+    rate = ds.metadata.sample_rate_hz
+    res = stream(serial, baseline, sensors, inputs=InputPreprocessing(inputs).stream(rate),
+                 trajectory_id=tids, variance=True)
+    compared: dict[str, dict[str, float]] = {}
+    if compare:
+        k = min(COMPARE_SAMPLES, len(sensors))
+        for _ in range(2):  # alternating, twice: the same load for every path
+            for name, (pred, var) in {"live (LivePredictor, variance)": (serial, True),
+                                      **compare}.items():
+                r = stream(pred, baseline, sensors[:k], variance=var, trajectory_id=tids[:k],
+                           inputs=InputPreprocessing(inputs).stream(rate))
+                got = compared.setdefault(name, {"times": [], "cpu": []})
+                got["times"] += r["t_serial"]
+                got["cpu"] += r["t_serial_cpu"]
+        compared = {name: {**_percentiles(v["times"]),
+                           "cpu": _percentiles(v["cpu"])} for name, v in compared.items()}
     T = ds.tensors()
     s = kin(T["q"], T["qd"], T["qdd"])
     Y = regressor(s.w, s.al, s.a, s.g)
@@ -338,6 +372,11 @@ def evaluate(serial: SerialPredictor, baseline: NewtonEulerPredictor, live_path:
         out["ne"]["effort"] = _as_metrics(pe, T["effort"])
         out["ne"]["effort_r2_per_output"] = regression_metrics(pe, T["effort"]).r2.tolist()
     out["gp"]["latency_ms"] = _percentiles(res["t_serial"])
+    out["gp"]["latency_cpu_ms"] = _percentiles(res["t_serial_cpu"])
+    out["gp"]["predictor"] = getattr(serial, "info", {"predictor": type(serial).__name__})
+    out["gp"]["wrench_std_median"] = res["serial_wrench_std"].median(0).values.tolist()
+    if compared:
+        out["gp"]["latency_compare_ms"] = compared
     out["ne"]["latency_ms"] = _percentiles(res["t_ne"])
     return out
 
@@ -449,12 +488,18 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             wrench = WrenchGP.load_from_checkpoint(w_rec["checkpoint"])
             check_models(effort, wrench, robot_hash=robot.sha256, dataset=dataset,
                          seed=setup.live_seed)
-            serial = SerialPredictor(effort.gp, wrench.gp).precompute(variance=False)
+            # live's per-sample path: the deployed low-rank GPs, the prior by compiled code
+            serial = LivePredictor(effort.gp, wrench.gp)
+            compare = {"SerialPredictor.precompute, mean only (before)": (
+                SerialPredictor(effort.gp, wrench.gp).precompute(variance=False), False),
+                       "deployed file, prior traced, variance": (
+                deployed_predictor(effort.gp, wrench.gp), True)}
             row: dict[str, Any] = {"variant": name, **common, "effort_model": e_rec,
                                    "wrench_model": w_rec}
             for p, path in live.items():
                 ev = evaluate(serial, baseline, path, kin, urdf_effort, twin=twins[p],
-                              offsets_known=tare is not False, inputs=setup.inputs)
+                              offsets_known=tare is not False, inputs=setup.inputs,
+                              compare=compare if p == "none" else None)
                 row["none" if p == "none" else "payload"] = ev["gp"]
                 ne_done["none" if p == "none" else "payload"] = ev["ne"]
                 log.info("%s tare=%s %s payload=%s: %s", tag, tare, name, p.split(":")[0],
@@ -577,7 +622,8 @@ def markdown(payload: dict[str, Any]) -> str:
             f" {_f(p['iso_force_N'])} / {_f(p['iso_torque_Nm'], '.4f')} |"
             f" {_f(p.get('mass_error_pct'), '.2f')} /"
             f" {_f(p.get('mass_error_pct_no_offsets'), '.2f')}"
-            f" | {_f(n['latency_ms']['p50'], '.2f')} / {_f(n['latency_ms']['p99'], '.2f')} |"
+            f" | {_f(n['latency_ms']['p50'], '.2f')} / {_f(n['latency_ms']['p99'], '.2f')}"
+            f"{'' if 'predictor' in n or 'effort_model' not in r else ' (older path)'} |"
             f" {train} |")
     best = payload["study_best"]
     def b(ds: str, kind: str, ev: str) -> str:
@@ -627,9 +673,29 @@ def markdown(payload: dict[str, Any]) -> str:
         " rejects targets where the box would collide, so"
         f" the payload runs' trajectories can differ from the gripper-only ones (samples"
         f" gripper-only / payload: {samples}); within a run every model sees the same ones."
-        " Latency is one serial call (effort model, then wrench model, fast path) on a CPU"
-        " shared with other jobs, so its p99 is noisy.",
+        " Latency is one serial call (input preprocessing, effort model, then wrench model)"
+        " on a CPU shared with other jobs, so its p99 is noisy. Rows whose JSON has"
+        " `predictor` ran `live`'s path (`LivePredictor`: the deployed TorchScript GPs, their"
+        " variance the bounded rank-32 float32 factor, the physics prior by compiled"
+        " straight-line code, one thread, garbage collector paused), variance included; those"
+        " marked *older path* were measured in an earlier run on the mean-only"
+        " `SerialPredictor.precompute` path (kept by `--merge`).",
     ]
+    cmp_rows = [r for r in payload["rows"] if "latency_compare_ms" in r.get("none", {})]
+    if cmp_rows:
+        lines += ["", "Serial latency side by side (the first 2,000 gripper-only samples of each"
+                  " live run, the paths alternating twice in the same run; wall p50 / p99 ms,"
+                  " then the call's thread CPU time p50 / p99 ms: the work without what other"
+                  " processes took; load average at the end of the run:"
+                  f" {payload.get('load_end', '-')}):", ""]
+        names = list(cmp_rows[0]["none"]["latency_compare_ms"])
+        lines += ["| dataset | plant | " + " | ".join(names) + " |",
+                  "|---|---|" + "---|" * len(names)]
+        for r in cmp_rows:
+            c = r["none"]["latency_compare_ms"]
+            lines.append(f"| {r['dataset']} | {r['plant']} | " + " | ".join(
+                f"{c[n]['p50']:.2f} / {c[n]['p99']:.2f} (CPU {c[n]['cpu']['p50']:.2f} /"
+                f" {c[n]['cpu']['p99']:.2f})" for n in names) + " |")
     lines += ["", "Targets (issue, on new trajectories; best learned model per condition; the"
               " issue states them for the nominal plant, the perturbed lines are for"
               " information):", ""]
@@ -738,6 +804,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         payload = run(args)
         payload["wall_s"] = time.perf_counter() - t0
+        payload["load_end"] = " ".join(f"{x:.1f}" for x in os.getloadavg())
         if args.merge:
             from _common import RESULTS
 

@@ -44,7 +44,11 @@ def _cmd_live(args: argparse.Namespace) -> int:
 def add_parser(sub: Any) -> None:
     p = sub.add_parser("live", help="stream new simulated trajectories through the models",
                        description="The study's live test: new trajectories, one sample at a "
-                                   "time, serial GP predictor beside the Newton-Euler baseline.")
+                                   "time, serial GP predictor (the deployable low-rank path, "
+                                   "with its std; one thread) beside the Newton-Euler "
+                                   "baseline; prints the latency p50/p99 it measured. The F/T "
+                                   "sensor is re-zeroed at each trajectory's starting rest by "
+                                   "default, and its offsets are then known.")
     p.add_argument("--effort", required=True, help="EffortGP checkpoint")
     p.add_argument("--wrench", required=True, help="WrenchGP checkpoint")
     p.add_argument("--dataset", default="cartesian")
@@ -59,8 +63,9 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--out-dir", default="data/live")
     p.add_argument("--tare", default="rest", choices=("rest", "none"),
                    help="rest (default): re-zero the F/T sensor at each trajectory's starting "
-                        "rest; its offsets are then known and not estimated again; none: "
-                        "keep the recorded wrench (offsets estimated)")
+                        "rest (a recording without one is refused, naming --tare none); its "
+                        "offsets are then known and not estimated again, online neither; "
+                        "none: keep the recorded wrench (offsets estimated)")
     p.add_argument("--identify", action="store_true",
                    help="also identify the payload online over the live stream (F/T route "
                         "and from the GP-isolated wrench): running estimate, convergence")

@@ -591,13 +591,15 @@ class Kernel:
         if len(cols) != self.n_args:
             raise ValueError(f"expected {self.n_args} columns, got {len(cols)}")
         m = len(cols[0]) if cols else 0
-        out = np.empty((m, self.size))
+        # filled output by output (contiguous rows of the transpose: the outputs are
+        # columns of B samples), returned as its (B, size) view
+        out = np.empty((self.size, m))
         for a in range(0, m, BATCH_BLOCK):
             vals = self.batch(*(c[a:a + BATCH_BLOCK] for c in cols))
-            blk = out[a:a + BATCH_BLOCK]
+            blk = out[:, a:a + BATCH_BLOCK]
             for j, v in enumerate(vals):
-                blk[:, j] = v
-        return out
+                blk[j] = v
+        return out.T
 
 
 class FastState(NamedTuple):
@@ -741,8 +743,8 @@ class FastChain:
         return self._native[kernel.c_source]
 
     def _run(self, key: str, build: Callable[[ChainTerms, Sequence[Any]], Sequence[Any]],
-             q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike, *, links: bool = False
-             ) -> tuple[_Array, tuple[int, ...]]:
+             q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike, *, links: bool = False,
+             contiguous: bool = True) -> tuple[_Array, tuple[int, ...]]:
         kern = self.compile(build, key=key, links=links)
         n = self.n_joints
         qs = [np.asarray(x, dtype=np.float64) for x in (q, qd, qdd)]
@@ -754,7 +756,8 @@ class FastChain:
         if not batch:
             return np.array(kern.scalar(*qs[0].tolist(), *qs[1].tolist(), *qs[2].tolist())), ()
         cols = np.ascontiguousarray(np.concatenate(qs, -1).reshape(-1, 3 * n).T)
-        return kern.columns(*cols), batch
+        out = kern.columns(*cols)
+        return (np.ascontiguousarray(out) if contiguous else out), batch
 
     # ---------------------------------------------------------------- the physics
     def sensor_state(self, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike
@@ -804,8 +807,11 @@ class FastChain:
         n = self.n_joints
         out, b = self._run("identification", lambda t, _: [
             *t.tau, *(x for r in t.Yp for x in r), *(x for r in t.L for x in r)],
-            q, qd, qdd, links=True)
-        return (out[..., :n].reshape(*b, n), out[..., n:11 * n].reshape(*b, n, 10),
+            q, qd, qdd, links=True, contiguous=False)
+        # the torques and the payload regressor contiguous; the links' regressor (most of
+        # the outputs) as the kernel's (B, size) view, which callers select from anyway
+        return (np.ascontiguousarray(out[..., :n]).reshape(*b, n),
+                np.ascontiguousarray(out[..., n:11 * n]).reshape(*b, n, 10),
                 out[..., 11 * n:].reshape(*b, n, 10 * n))
 
     def link_regressor(self, q: npt.ArrayLike, qd: npt.ArrayLike, qdd: npt.ArrayLike

@@ -79,7 +79,8 @@ def _to_numpy(name: str, x: Any) -> tuple[_Array, torch.Tensor | None]:
     if arr.ndim == 0:
         raise ValueError(
             f"{name}: expected an array of shape (N, ...) with time first, got a scalar")
-    if not np.all(np.isfinite(arr)):
+    # a finite sum means every entry is finite (one pass, no mask); else look entry by entry
+    if not np.isfinite(arr.sum()) and not np.all(np.isfinite(arr)):
         bad = int((~np.isfinite(arr)).sum())
         raise ValueError(
             f"{name}: expected finite values, found {bad} NaN/inf of {arr.size}; interpolate "

@@ -140,10 +140,14 @@ class Signals:
         # others are filtered (a link regressor is zero above its diagonal, ~40 %)
         flat = x.reshape(len(x), -1)
         live = (flat != 0).any(0)  # NaN is not zero: a NaN column is filtered as it is
-        if not bool(live.all()):
-            out = torch.zeros_like(flat)
-            out[:, live] = self.filter_rows(flat[:, live])
-            return out.reshape(x.shape)
+        if bool(live.all()):
+            return self._lowpass(x)
+        out = torch.zeros_like(flat)
+        out[:, live] = self._lowpass(flat[:, live])
+        return out.reshape(x.shape)
+
+    def _lowpass(self, x: torch.Tensor) -> torch.Tensor:
+        assert self.pending_cutoff_hz is not None
         if len(self.lengths) == 1:  # one trajectory: no parts to join (and copy)
             return lowpass(x, self.rate_hz, self.pending_cutoff_hz)
         parts = torch.split(x, list(self.lengths))

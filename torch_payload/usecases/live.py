@@ -6,8 +6,13 @@
 
 The study's decisive test. New trajectories (a seed the models were not trained on) are
 simulated; at every recorded sample the serial predictor gets that one sample (streaming,
-the same timestamp for both models, the precomputed fast path) and returns the predicted
-gripper wrench and the isolated payload wrench, with the wall time of each call. The
+the same timestamp for both models) and returns the predicted gripper wrench, its std and
+the isolated payload wrench, with the wall time of each call. The predictor is
+:class:`LivePredictor`: each GP as the deployable file of :mod:`torch_payload.models.export`
+holds it (TorchScript; the mean the exact fast path's, float64; the variance the bounded
+rank-32 float32 factor, whose std is never below the exact one), the physics prior of a
+``rigid_body`` GP by the compiled straight-line recursions
+(:class:`~torch_payload.kinematics.compiled.FastChain`) instead of a traced torch graph. The
 Newton–Euler baseline runs in the same loop, with the gripper's phi *identified* from a
 gripper-only excitation recording of the same plant (the baseline knows no ground truth
 either). Metrics (MAE/MSE/RMSE/R^2) per model and for the isolation, latency p50/p99, and,
@@ -21,7 +26,9 @@ the mass and the centre of mass; the notes name such a motion). The isolation is
 against the exact payload wrench of the simulator's noise-free twin of the run, force [N]
 and torque [N m] apart. The GPs' inputs are rebuilt sample by sample the way their training
 data was (:class:`~torch_payload.models.features.InputPreprocessing`, from the checkpoints),
-and the per-sample loop runs on one torch thread.
+and the per-sample loop runs on one torch thread with Python's cyclic garbage collector
+paused (:func:`stream`); the latency p50/p99 printed is that loop's, input preprocessing
+included.
 
 With ``identify=True`` (``live --identify``) the online estimator
 (:func:`torch_payload.usecases.online.run_online`) also runs over the live stream, sample by sample:
@@ -30,7 +37,11 @@ serial GP's isolated payload wrench (the study's learned route: the GPs give the
 wrench, the recursion identifies what is left). Its running estimate and the times until
 the mass stayed within 2 % and 1 % and the centre of mass within 5 mm are printed and
 saved. The GP route's std knows only the F/T sensor's noise, not the GPs' error, which is
-smooth and goes into the estimate instead: it is not an uncertainty of that route.
+smooth and goes into the estimate instead: it is not an uncertainty of that route. After the
+tare the offsets are known there too (fixed at zero, :data:`KNOWN_OFFSET_STD`), and the
+notes name the unknowns that the live motion does not separate from the others
+(:func:`unseparated_unknowns`: on a Cartesian path, which holds the tool's orientation, the
+centre of mass along gravity and the inertia).
 
 The models do not act on the robot, so executing a trajectory and then streaming its
 samples is the same as predicting while it runs; the samples are fed one by one all the
@@ -40,8 +51,12 @@ same, so that the latency is a controller's.
 from __future__ import annotations
 
 import dataclasses
+import gc
 import json
+import tempfile
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -49,6 +64,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from torch_payload._validation import check_shape
 from torch_payload.datasets import (
     EFFORT_COLUMNS,
     SENSOR_COLUMNS,
@@ -56,13 +72,30 @@ from torch_payload.datasets import (
     Dataset,
     read_dataset,
 )
-from torch_payload.models import NewtonEulerPredictor, SerialPredictor, regression_metrics
+from torch_payload.models import (
+    NewtonEulerPredictor,
+    SerialPredictor,
+    WrenchPrediction,
+    regression_metrics,
+)
+from torch_payload.models.export import DEFAULT_RANK, DeployedPredictor
 from torch_payload.models.fast import num_threads
 from torch_payload.models.features import CausalInputs, InputPreprocessing
 from torch_payload.rigid_body import InertialParameters, regressor
 
-__all__ = ["KNOWN_OFFSET_STD", "TARES", "LiveResult", "check_models", "payload_from_isolated",
-           "run_live", "stream"]
+__all__ = [
+    "KNOWN_OFFSET_STD",
+    "PARAMETER_NAMES",
+    "TARES",
+    "LivePredictor",
+    "LiveResult",
+    "check_models",
+    "deployed_predictor",
+    "payload_from_isolated",
+    "run_live",
+    "stream",
+    "unseparated_unknowns",
+]
 
 #: ``live --tare``: ``rest`` (the default) re-zeroes the F/T sensor at each trajectory's
 #: starting rest; ``none`` keeps the recorded wrench (offsets unknown).
@@ -74,6 +107,10 @@ TARES = ("rest", "none")
 #: (the online driver reopens columns 10-15 after an alarm at a recording's start: a boost
 #: scaled by this prior, i.e. nothing).
 KNOWN_OFFSET_STD: tuple[float, ...] = (1e-7, 1e-7, 1e-7, 5e-9, 5e-9, 5e-9)
+#: The names of phi (DESIGN.md's order) and of the six F/T offsets, for the notes.
+PARAMETER_NAMES: tuple[str, ...] = ("m", "m cx", "m cy", "m cz", "Jxx", "Jxy", "Jxz", "Jyy",
+                                    "Jyz", "Jzz", "offset fx", "offset fy", "offset fz",
+                                    "offset tx", "offset ty", "offset tz")
 
 
 @dataclass
@@ -184,6 +221,81 @@ def _recorded_regressor(ds: Dataset, urdf: str, frames: tuple[str, str]) -> torc
     return regressor(s.w, s.al, s.a, s.g)
 
 
+def unseparated_unknowns(ds: Dataset, *, offsets_known: bool, robot: str | None = None,
+                         base_frame: str = "base", sensor_frame: str = "ft_frame"
+                         ) -> tuple[list[str], str, Any]:
+    """Which unknowns of a wrench fit over ``ds`` its motion does not separate, from the
+    batch F/T route's summary of the motion (:class:`~torch_payload.usecases.identify.Motion`,
+    from the identification's low-passed signals and rows) and its thresholds:
+
+    - the centre of mass along gravity, where the sensor does not turn against gravity
+      (:attr:`Motion.rotates <torch_payload.usecases.identify.Motion.rotates>`: the same
+      lever that separates the offsets from the weight; a Cartesian path holds the tool's
+      orientation);
+    - the inertia, where the sensor hardly rotates (rms angular velocity and acceleration
+      below :data:`~torch_payload.usecases.identify.STATIC_ANG_VEL`,
+      :data:`~torch_payload.usecases.identify.STATIC_ANG_ACCEL`);
+    - with the offsets unknown (no tare) and a sensor that does not turn against gravity,
+      the offsets, the mass and the centre of mass (they trade off).
+
+    Args:
+        ds: the live recording (its q, qd, qdd as recorded).
+        offsets_known: the F/T offsets are known (a tare): not unknowns.
+
+    Returns:
+        the names of the unknowns not separated (:data:`PARAMETER_NAMES`, ``"m c along
+        gravity"``), a one-line note that names them and why (or says that the motion
+        separates every unknown), and the ``Motion``.
+    """
+    from torch_payload.description.paths import urdf_text
+    from torch_payload.usecases.identify import (
+        OFFSET_MAX_INFLATION,
+        STATIC_ANG_ACCEL,
+        STATIC_ANG_VEL,
+        _batch_kinematics,
+        _motion,
+        _wrench_regressor,
+        preprocess,
+    )
+
+    text = urdf_text(robot)
+    sig = preprocess(ds, filtering="regressor")
+    kin = _batch_kinematics(text, base_frame, sensor_frame)
+    motion = _motion(kin, sig, sig.pending_cutoff_hz, _wrench_regressor(kin, sig))
+    unknowns = "phi (the payload's 10 inertial parameters)" + (
+        "" if offsets_known else " and the six F/T offsets")
+    how = (f"the sensor turned {motion.tilt_deg:.1f} deg against gravity; rms angular "
+           f"velocity {motion.ang_vel_rms:.2g} rad/s, angular acceleration "
+           f"{motion.ang_accel_rms:.2g} rad/s^2, linear acceleration {motion.accel_rms:.2g} "
+           "m/s^2")
+    missing: list[str] = []
+    why: list[str] = []
+    if not motion.rotates:
+        # the first moment along gravity shows in the torque through (m c) x (a - g): only
+        # by turning the sensor against gravity, or by accelerations across it (~1 % of g
+        # on a Cartesian path), the same lever that separates the offsets from the weight
+        missing.append("m c along gravity")
+        why.append("the sensor does not turn against gravity (offsets and the centre of mass "
+                   "along gravity would inflate the std more than "
+                   f"{OFFSET_MAX_INFLATION:g}x)")
+    if motion.ang_vel_rms < STATIC_ANG_VEL and motion.ang_accel_rms < STATIC_ANG_ACCEL:
+        missing += list(PARAMETER_NAMES[4:10])
+        why.append("the sensor hardly rotates (below the static thresholds "
+                   f"{STATIC_ANG_VEL:g} rad/s, {STATIC_ANG_ACCEL:g} rad/s^2): the inertia is "
+                   "not seen")
+    if not offsets_known and not motion.rotates:
+        missing = ["m", "m cx", "m cy", "m cz", *missing, *PARAMETER_NAMES[10:]]
+        why.append("with the offsets unknown they trade off against the mass and the centre "
+                   "of mass")
+    if not missing:
+        return [], f"unknowns: {unknowns}; the motion separates all of them ({how})", motion
+    note = (f"unknowns: {unknowns}; this motion does not separate {', '.join(missing)}: "
+            f"{'; '.join(why)} ({how}); their estimate stays near its prior or trades off "
+            "against the others; move the wrist through several orientations (an "
+            "excitation) to identify them")
+    return missing, note, motion
+
+
 def payload_from_isolated(
     isolated: torch.Tensor,
     ds: Dataset,
@@ -232,44 +344,224 @@ def _ols_payload(isolated: torch.Tensor, Y: torch.Tensor, *, offsets: bool
     return identify(Y, isolated.to(torch.float64), offsets=offsets).parameters
 
 
-def stream(serial: SerialPredictor, baseline: NewtonEulerPredictor, sensors: torch.Tensor,
-           *, inputs: CausalInputs | None = None,
-           trajectory_id: np.ndarray | None = None) -> dict[str, Any]:
+def deployed_predictor(effort_gp: Any, wrench_gp: Any, *, rank: int = DEFAULT_RANK
+                       ) -> DeployedPredictor:
+    """The serial predictor as one deployable file would run it: the TorchScript module of
+    :func:`torch_payload.models.export.export_serial` (the mean the fast path's, float64;
+    the variance the bounded rank-``rank`` float32 factor, never below the exact one, which
+    the export checks on probe rows; a physics prior traced into the graph), written to a
+    temporary folder, loaded (:func:`~torch_payload.models.export.load_predictor`) and the
+    file removed.
+
+    Args:
+        effort_gp, wrench_gp: the two fitted :class:`~torch_payload.models.GPPredictor`
+            (``EffortGP.gp``, ``WrenchGP.gp``).
+        rank: variance rank per output, at most the smaller model's inducing points (a
+            smaller model gets that count: its variance is then exact).
+
+    Returns:
+        a :class:`~torch_payload.models.export.DeployedPredictor` over the 30
+        :data:`~torch_payload.datasets.SENSOR_COLUMNS`.
+    """
+    from torch_payload.models.export import export_serial, load_predictor
+
+    m = min(int(effort_gp.svgp.num_inducing), int(wrench_gp.svgp.num_inducing))
+    with tempfile.TemporaryDirectory(prefix="torch_payload_live_") as folder:
+        path = export_serial(SerialPredictor(effort_gp, wrench_gp), Path(folder) / "p.pt",
+                             rank=min(rank, m))
+        return load_predictor(path)
+
+
+class _FastPrior:
+    r"""A :class:`~torch_payload.models.prior.RigidBodyPrior`'s mean by the compiled
+    straight-line recursions (:class:`~torch_payload.kinematics.compiled.FastChain` of the
+    prior's own, calibrated, chain numbers): per row ``x: (B, D)`` -> ``(B, T)`` float64,
+
+    .. math:: m_\tau = \tau_{rb} + I_{rotor} \ddot q + f_v \dot q
+              + (f_c + \mu |\tau_{rb}|)\, s(\dot q) + o, \qquad
+              m_w = Y(\omega, \alpha, a - g)\, \phi_{gripper}
+
+    (:meth:`RigidBodyPrior.physics <torch_payload.models.prior.RigidBodyPrior.physics>`;
+    ``s`` is :func:`~torch_payload.kinematics.dynamics.coulomb_term`), tens of microseconds
+    a sample where the traced torch graph takes about half a millisecond."""
+
+    def __init__(self, prior: Any) -> None:
+        from torch_payload.kinematics.compiled import FastChain
+
+        self.chain = FastChain(prior)
+        self.n = n = self.chain.n_joints
+        self.kernel = self.chain.compile(
+            lambda t, _: [*t.tau_rb, *(x for r in t.Y for x in r)], key="live_prior")
+
+        def arr(name: str) -> np.ndarray:
+            return getattr(prior, name).detach().cpu().to(torch.float64).numpy().copy()
+
+        self.q, self.qd, self.qdd = (getattr(prior, k).tolist()
+                                     for k in ("q_index", "qd_index", "qdd_index"))
+        self.target = prior.target_index.tolist()
+        self.rotor, self.damping = arr("rotor_inertia"), arr("damping")
+        self.friction, self.mu, self.offset = (arr("friction"), arr("load_friction"),
+                                               arr("effort_offset"))
+        self.vc = float(prior.coulomb_velocity)
+        self.phi_gripper = arr("phi_gripper")
+        assert len(self.q) == n
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        q, qd, qdd = x[:, self.q], x[:, self.qd], x[:, self.qdd]
+        if len(x) == 1:
+            out = np.asarray(self.kernel.scalar(*q[0].tolist(), *qd[0].tolist(),
+                                                *qdd[0].tolist()))[None]
+        else:
+            out = self.kernel.columns(*np.ascontiguousarray(np.concatenate((q, qd, qdd), 1).T))
+        n = self.n
+        tau_rb = out[:, :n]
+        shape = np.sign(qd) if self.vc == 0.0 else np.tanh(qd / self.vc)
+        effort = (tau_rb + self.rotor * qdd + self.damping * qd
+                  + (self.friction + self.mu * np.abs(tau_rb)) * shape + self.offset)
+        wrench = out[:, n:].reshape(-1, 6, 10) @ self.phi_gripper
+        return np.concatenate((effort, wrench), 1)[:, self.target]
+
+
+class LivePredictor:
+    """The serial predictor that ``live`` runs per sample: each GP's part as the
+    deployable file's TorchScript (:func:`deployed_predictor` of the models without their
+    physics prior: kernel row, mean, bounded rank-``rank`` float32 variance), the physics
+    prior by :class:`_FastPrior` (the same model, compiled straight-line code) added to
+    each mean, in series as :meth:`SerialPredictor.forward
+    <torch_payload.models.SerialPredictor.forward>` (the wrench model reads the predicted
+    efforts, prior included).
+
+    A prior only shifts a GP's mean, so the variance is the file's: never below the exact
+    one. The mean equals the exact (``SerialPredictor.precompute``) one to rounding
+    (float64 both; tested to 1e-6 relative).
+
+    Args:
+        effort_gp, wrench_gp: the fitted :class:`~torch_payload.models.GPPredictor` s.
+        rank: variance rank per output (:func:`deployed_predictor`).
+
+    Call it with ``sensors: (*batch, 30)`` (:data:`~torch_payload.datasets.SENSOR_COLUMNS`)
+    and ``variance``; returns a :class:`~torch_payload.models.WrenchPrediction` (float64).
+    A call of one row runs on one thread.
+    """
+
+    def __init__(self, effort_gp: Any, wrench_gp: Any, *, rank: int = DEFAULT_RANK) -> None:
+        import copy
+
+        bare, priors = [], []
+        for gp in (effort_gp, wrench_gp):
+            priors.append(None if gp.prior is None else _FastPrior(gp.prior))
+            if gp.prior is not None:
+                gp = copy.deepcopy(gp)
+                gp.prior = None
+            bare.append(gp)
+        self.deployed = deployed_predictor(bare[0], bare[1], rank=rank)
+        module = self.deployed.module
+        self._effort, self._wrench = module.effort, module.wrench
+        self._effort_prior, self._wrench_prior = priors
+        ref = SerialPredictor(effort_gp, wrench_gp)
+        self.columns = ref.columns
+        self._effort_index = ref.effort_index.clone()
+        self._from_sensors = ref.wrench_from_sensors.clamp_min(0)
+        self._from_effort = ref.wrench_from_effort.clamp_min(0)
+        self._use_effort = ref.wrench_from_effort >= 0
+        self._measured = ref.measured_index.clone()
+        ranks = [self.deployed.metadata[k]["variance_rank"] for k in ("effort", "wrench")]
+        #: what runs, for the records
+        self.info = {"predictor": "deployed TorchScript GPs (models.export), physics prior "
+                                  "by compiled straight-line code (FastChain)",
+                     "variance_rank": ranks, "variance_factor_dtype": "float32"}
+
+    @torch.no_grad()
+    def __call__(self, sensors: torch.Tensor, *, variance: bool = True) -> WrenchPrediction:
+        from torch_payload.models.fast import threads_for_rows
+
+        c = len(self.columns)
+        check_shape("sensors", sensors, (c,))
+        batch = sensors.shape[:-1]
+        s = sensors.reshape(-1, c).to(torch.float64)
+        with threads_for_rows(len(s)):
+            x_e = s[:, self._effort_index]
+            effort, effort_var = self._effort(x_e, variance)
+            if self._effort_prior is not None:
+                effort = effort + torch.from_numpy(self._effort_prior(x_e.numpy()))
+            x_w = torch.where(self._use_effort, effort[:, self._from_effort],
+                              s[:, self._from_sensors])
+            wrench, wrench_var = self._wrench(x_w, variance)
+            if self._wrench_prior is not None:
+                wrench = wrench + torch.from_numpy(self._wrench_prior(x_w.numpy()))
+        measured = s[:, self._measured]
+        return WrenchPrediction(
+            wrench=wrench.reshape(*batch, 6), isolated=(measured - wrench).reshape(*batch, 6),
+            wrench_var=wrench_var.reshape(*batch, 6) if variance else None,
+            effort=effort.reshape(*batch, -1),
+            effort_var=effort_var.reshape(*batch, -1) if variance else None)
+
+
+@contextmanager
+def _gc_paused() -> Iterator[None]:
+    """Pause Python's cyclic garbage collector in the block (reference counting still frees
+    every tensor of the loop at once): a full collection walks every object the process
+    holds (torch, pandas, Lightning: millions) and lands inside one sample's call, the
+    loop's p99; re-enabled after, collecting what the block left."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
+
+
+def stream(serial: SerialPredictor | DeployedPredictor | LivePredictor,
+           baseline: NewtonEulerPredictor, sensors: torch.Tensor, *,
+           inputs: CausalInputs | None = None, trajectory_id: np.ndarray | None = None,
+           variance: bool = False) -> dict[str, Any]:
     """Feed ``sensors: (N, 30)`` one row at a time to both predictors.
 
     Args:
+        serial: the serial GP predictor (:class:`LivePredictor`, what ``live`` runs, or a
+            :func:`deployed_predictor` or :class:`~torch_payload.models.SerialPredictor`).
         inputs: the GPs' input preprocessing built sample by sample
             (:meth:`InputPreprocessing.stream
             <torch_payload.models.features.InputPreprocessing.stream>`, the one their
             training data had), restarted where ``trajectory_id: (N,)`` changes; its cost
             is in the serial latency. ``None``: the recorded columns. The Newton–Euler
             baseline always gets the recorded row.
+        variance: also the serial predictor's wrench std (its cost in the latency).
 
     Returns the stacked predictions (``serial_wrench``, ``serial_isolated``,
-    ``serial_effort``, ``ne_wrench``, ``ne_isolated``: (N, 6)) and the per-call times.
+    ``serial_effort``, ``ne_wrench``, ``ne_isolated``: (N, 6); with ``variance``
+    ``serial_wrench_std``: (N, 6) [N, N m]) and the per-call times [s]: wall clock
+    (``t_serial``, ``t_ne``) and the serial call's thread CPU time (``t_serial_cpu``: the
+    work alone; the wall time adds what the machine's other processes take from it).
 
     The loop runs on one torch thread (:func:`~torch_payload.models.fast.num_threads`; the
     caller's count is restored after): one sample is too little work to share, and
     switching the count per call (the predictor does so for one row) between calls that run
-    on the default count cost tens of milliseconds at p99 on a loaded machine.
+    on the default count cost tens of milliseconds at p99 on a loaded machine. Python's
+    cyclic garbage collector is paused during the loop (:func:`_gc_paused`), as a
+    controller loop would.
     """
-    out: dict[str, list[torch.Tensor]] = {k: [] for k in (
-        "serial_wrench", "serial_isolated", "serial_effort", "ne_wrench", "ne_isolated")}
-    t_serial, t_ne = [], []
+    keys = ["serial_wrench", "serial_isolated", "serial_effort", "ne_wrench", "ne_isolated"]
+    out: dict[str, list[torch.Tensor]] = {k: [] for k in [*keys, "serial_wrench_std"]}
+    t_serial, t_ne, cpu_serial = [], [], []
     n = len(sensors)
+    cpu = time.thread_time
     tid = np.zeros(n, dtype=np.int64) if trajectory_id is None else np.asarray(trajectory_id)
     new = np.r_[True, tid[1:] != tid[:-1]] if n else np.zeros(0, dtype=bool)
-    with torch.no_grad(), num_threads(1):
+    with torch.no_grad(), num_threads(1), _gc_paused():
         for i, row in enumerate(sensors):
             x = row[None]
+            c0 = cpu()
             t0 = time.perf_counter()
             if inputs is not None:
                 if new[i]:
                     inputs.start()
-                p = serial(inputs(x), variance=False)
+                p = serial(inputs(x), variance=variance)
             else:
-                p = serial(x, variance=False)
+                p = serial(x, variance=variance)
             t1 = time.perf_counter()
+            cpu_serial.append(cpu() - c0)
             b = baseline(x)
             t2 = time.perf_counter()
             t_serial.append(t1 - t0)
@@ -280,8 +572,11 @@ def stream(serial: SerialPredictor, baseline: NewtonEulerPredictor, sensors: tor
             out["serial_effort"].append(p.effort[0])
             out["ne_wrench"].append(b.wrench[0])
             out["ne_isolated"].append(b.isolated[0])
-    result: dict[str, Any] = {k: torch.stack(v) for k, v in out.items()}
-    result["t_serial"], result["t_ne"] = t_serial, t_ne
+            if variance:
+                assert p.wrench_var is not None
+                out["serial_wrench_std"].append(p.wrench_var[0].clamp_min(0).sqrt())
+    result: dict[str, Any] = {k: torch.stack(v) for k, v in out.items() if v or k in keys}
+    result["t_serial"], result["t_ne"], result["t_serial_cpu"] = t_serial, t_ne, cpu_serial
     return result
 
 
@@ -387,14 +682,14 @@ def run_live(
                      "payload from the isolated wrench nor online")
     notes += _training_tare_notes(wrench, tare, noise)
     urdf_text = robot_desc.text
-    serial = SerialPredictor(effort.gp, wrench.gp).precompute(variance=False)
+    serial = LivePredictor(effort.gp, wrench.gp)
     baseline = NewtonEulerPredictor(phi_gripper.phi, urdf_text, base_frame=base_frame,
                                     sensor_frame=sensor_frame)
     sensors = torch.from_numpy(ds.frame[SENSOR_COLUMNS].to_numpy(dtype=np.float64, copy=True))
     prep = _input_preprocessing(effort, wrench)
     res = stream(serial, baseline, sensors,
                  inputs=prep.stream(ds.metadata.sample_rate_hz),
-                 trajectory_id=ds.frame["trajectory_id"].to_numpy())
+                 trajectory_id=ds.frame["trajectory_id"].to_numpy(), variance=True)
     if prep.kind != "recorded":
         notes.append(f"GP inputs built causally, sample by sample, as in training: qdd from "
                      f"the backward difference of qd, low-passed at {prep.cutoff_hz} Hz "
@@ -408,6 +703,9 @@ def run_live(
               f"from the payload's mass and centre of mass (freeing them inflates the std of "
               f"m, m c {inflation:.0f}x; at most {OFFSET_MAX_INFLATION:g}x counts as "
               "separated)")
+    unseen, unseen_note, _ = unseparated_unknowns(ds, offsets_known=offsets_known,
+                                                  robot=robot, base_frame=base_frame,
+                                                  sensor_frame=sensor_frame)
     if offsets_known:
         notes.append(f"{motion}; with the tare they are not unknowns")
     elif not separated:
@@ -417,6 +715,7 @@ def run_live(
                      "gravity (an excitation)")
     else:
         notes.append(motion)
+    notes.append(unseen_note)
     truth_source = "the recorded signals (noise-free)"
     if ds.metadata.phi_payload is not None:
         if noise == "none":
@@ -452,6 +751,7 @@ def run_live(
     result = LiveResult(
         metrics=metrics,
         latency_ms={"serial": _percentiles(res["t_serial"]),
+                    "serial (thread CPU time)": _percentiles(res["t_serial_cpu"]),
                     "Newton-Euler": _percentiles(res["t_ne"])},
         info={"dataset": dataset, "trajectories": trajectories, "seed": seed,
               "payload": payload, "noise": noise, "plant": plant, "plant_seed": plant_seed,
@@ -459,7 +759,10 @@ def run_live(
               "wrench_ckpt": str(wrench_ckpt), "isolation_rmse": iso_rmse,
               "isolation_truth": truth_source, "offsets_known": offsets_known,
               "offset_std_inflation": inflation, "offsets_separated_by_motion": separated,
-              "threads": 1, "input_preprocessing": prep.to_dict(),
+              "unknowns_not_separated_by_motion": unseen,
+              "threads": 1, "gc_paused": True, **serial.info,
+              "serial_wrench_std_median": res["serial_wrench_std"].median(0).values.tolist(),
+              "input_preprocessing": prep.to_dict(),
               "effort_per_joint": per_joint,
               "phi_gripper_identified": phi_gripper.phi.tolist(),
               "notes": notes,
@@ -502,7 +805,7 @@ def run_live(
             result.payload_identified[name] = entry
     if identify:
         result.online = _online(ds, res["serial_isolated"], cal_path, robot, frames,
-                                offsets_known=offsets_known, motion_note=notes[-1])
+                                offsets_known=offsets_known, motion_note=unseen_note)
     from torch_payload.datasets.io import write_atomically
 
     text = json.dumps(result.to_dict(), indent=1).encode()

@@ -50,15 +50,26 @@ def _lagged_meat(g: torch.Tensor, problem: _Problem) -> torch.Tensor:
     return 0.5 * (meat + meat.T)
 
 
+def _cluster_sums(A: torch.Tensor, v: torch.Tensor, problem: _Problem) -> torch.Tensor:
+    """The per-sample scores ``g_n = sum_{i in n} v_i A_i`` (n_clusters, p). Where every
+    sample has the same k consecutive rows (the layout the problems are built with), one
+    batched product without an (M, p) temporary; else a scatter-add."""
+    M, p = A.shape
+    nc = problem.n_clusters
+    k = M // nc if nc else 0
+    if nc and M == nc * k and torch.equal(problem.cluster,
+                                          torch.arange(M, device=A.device) // k):
+        return torch.einsum("ckp,ck->cp", A.reshape(nc, k, p), v.reshape(nc, k))
+    return torch.zeros(nc, p, dtype=A.dtype).index_add_(0, problem.cluster, A * v[:, None])
+
+
 def _correlated_cov(problem: _Problem, x: torch.Tensor, f: _Factor,
                     sw: torch.Tensor) -> torch.Tensor:
     """Newey–West sandwich ``B meat B`` of the weighted least-squares estimating equations
     at ``x`` (``B = (A^T W A)^{-1}``), for residuals correlated over ``problem.lags``."""
     A, b = problem.A, problem.b
-    rw = (A @ x - b) * sw
-    score = (A * sw[:, None]) * rw[:, None]
-    g = torch.zeros(problem.n_clusters, problem.p, dtype=A.dtype).index_add_(
-        0, problem.cluster, score)
+    v = (A @ x - b) * sw * sw  # each row's weighted residual times its sqrt weight
+    g = _cluster_sums(A, v, problem)
     nc, p = problem.n_clusters, problem.p
     B = f.inv_normal()
     meat = _lagged_meat(g, problem)

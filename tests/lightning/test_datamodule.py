@@ -195,3 +195,31 @@ def test_effort_only_files_serve_an_effort_model_and_refuse_a_wrench_one(
         wrench = PayloadDataModule(str(path), features=features)
         with pytest.raises(DatasetError, match=r"imported without a wrench .* uses \["):
             wrench.setup("fit")
+
+
+def test_a_wrench_model_on_untared_noisy_data_is_told_to_tare(
+        tiny_path: Path, tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    """F/T data with noise and no tare: one warning naming the file and `torch-payload
+    tare` (live re-zeroes by default); none for noise-free or tared data, none for an
+    effort model."""
+    import dataclasses
+    import logging
+
+    from torch_payload.datasets import write_dataset
+
+    ds = read_dataset(tiny_path)
+    noisy, tared = tmp_path / "noisy.parquet", tmp_path / "tared.parquet"
+    write_dataset(ds.frame, dataclasses.replace(ds.metadata, noise_model="realistic"), noisy)
+    write_dataset(ds.frame, dataclasses.replace(
+        ds.metadata, noise_model="realistic",
+        extra={**ds.metadata.extra, "ft_tare": {"method": "rest", "offsets": []}}), tared)
+    cases = ((noisy, "wrench", 1), (tared, "wrench", 0), (tiny_path, "wrench", 0),
+             (noisy, "effort", 0))
+    for path, features, expected in cases:
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger="torch_payload.lightning.datamodule"):
+            PayloadDataModule(str(path), features=features).setup("fit")
+        lines = [r.getMessage() for r in caplog.records if "re-zeroed" in r.getMessage()]
+        assert len(lines) == expected, (path.name, features, lines)
+        if expected:
+            assert str(path) in lines[0] and "torch-payload tare" in lines[0]

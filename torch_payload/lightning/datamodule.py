@@ -442,6 +442,7 @@ class PayloadDataModule(pl.LightningDataModule):
             self._check_recorded_robot(f"paths[{i}]: {str(path)!r}", meta, robot)
             self._check_signals(f"paths[{i}]: {str(path)!r}", meta, fs)
         self.metadata_by_source = metas
+        self._note_untared(fs, metas)
         import pandas as pd
 
         frame = pd.concat(frames, ignore_index=True)
@@ -481,6 +482,21 @@ class PayloadDataModule(pl.LightningDataModule):
                for name, rows in self._rows.items()},
         }
         log.info("data: %s; %s", self.protocol, self._summary)
+
+    def _note_untared(self, fs: Any, metas: Sequence[DatasetMetadata]) -> None:
+        """One warning line per file where a model of the wrench would learn a sensor
+        offset: F/T data with noise (a real sensor's, or a simulated one that drifts) not
+        re-zeroed at rest (no ``ft_tare`` in its metadata). ``live`` re-zeroes by default,
+        so such a model would keep the offset in what it isolates."""
+        if not any(c in WRENCH_COLUMNS for c in fs.targets):
+            return
+        for path, meta in zip(self.paths, metas, strict=True):
+            if meta.noise_model != "none" and "ft_tare" not in meta.extra:
+                log.warning(
+                    "data: %s: F/T not re-zeroed at rest (noise %s, no ft_tare in its "
+                    "metadata); live re-zeroes by default: run torch-payload tare --data %s "
+                    "--calibration GRIPPER.parquet --out TARED.parquet and train on that",
+                    path, meta.noise_model, path)
 
     def _check_recorded_robot(self, where: str, meta: DatasetMetadata,
                               robot: RobotDescription) -> None:

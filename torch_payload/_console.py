@@ -2,22 +2,47 @@
 imported (numpy and the command modules, ~0.2 s) exits 130 quietly, as it does later.
 
 The script generated from ``pyproject.toml`` imports this module, which imports nothing
-itself, and only then the command line (:func:`torch_payload.cli.main`, which keeps the
-exit-status promise from there on).
+itself but ``signal``, and only then the command line (:func:`torch_payload.cli.main`,
+which keeps the exit-status promise from there on). A Ctrl-C inside an extension module's
+own import does not always arrive as ``KeyboardInterrupt``: numpy's C import turns it into
+an ``ImportError`` ("PyCapsule_Import could not import module ...") with a traceback. So
+the import runs under a SIGINT handler that records the signal, and any failure of the
+import after one is a Ctrl-C too.
 """
 
 from __future__ import annotations
 
+import signal
 import sys
+from typing import Any
 
 __all__ = ["run"]
 
 
 def run() -> None:
     """Entry point: :func:`torch_payload.cli.main`'s exit status."""
+    interrupted: list[int] = []
+
+    def on_sigint(signum: int, frame: Any) -> None:
+        interrupted.append(signum)
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGINT, on_sigint)
     try:
         from torch_payload.cli.main import main
     except KeyboardInterrupt:
-        sys.stderr.write("\n")
-        raise SystemExit(130) from None
+        _quiet_exit()
+    except Exception:
+        if interrupted:  # the import failed because of the Ctrl-C
+            _quiet_exit()
+        raise
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if interrupted:  # a Ctrl-C that the import swallowed
+        _quiet_exit()
     raise SystemExit(main())
+
+
+def _quiet_exit() -> None:
+    sys.stderr.write("\n")
+    raise SystemExit(130) from None

@@ -364,10 +364,12 @@ def test_sigint_during_the_report_write(tmp_path: Path) -> None:
     assert _left(tmp_path) == {"p.parquet"}  # ... and nothing after the interrupt
 
 
-@pytest.mark.parametrize("delay_s", [0.0, 0.03, 0.08, 0.15])
+@pytest.mark.parametrize("delay_s", [0.02 * i for i in range(11)])
 def test_ctrl_c_while_the_command_line_is_imported(delay_s: float) -> None:
     """Ctrl-C during start-up (the console script importing numpy and the command modules,
-    ~0.2 s): a quiet exit 130, no traceback, at whatever moment it lands. Run through the
+    ~0.2 s): a quiet exit 130, no traceback, at whatever moment it lands (inside numpy's C
+    import it arrives as an ImportError, which the entry point also reads as the Ctrl-C it
+    was; every 20 ms of the start-up is tried). Run through the
     console script's own entry (``torch_payload._console:run``, what pip generates). The
     signal is sent once the entry module is imported (``ready``): before that it lands in
     Python's own start-up (``site``) or the ~1 ms import of that two-line module, which no

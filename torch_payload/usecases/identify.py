@@ -1536,7 +1536,7 @@ def _filtered_friction(dyn: RobotDynamics, sig: Signals, vc: float,
 
 def _coulomb_choice(first: tuple[torch.Tensor, torch.Tensor, list[str]],
                     frs: dict[float, list[torch.Tensor]], groups: list[int], n_groups: int,
-                    *, has_target: bool, factor: torch.Tensor | None = None) -> float:
+                    *, has_target: bool) -> float:
     """The candidate of :data:`COULOMB_VELOCITY_CANDIDATES` whose plain per-joint-weighted
     fit (:func:`_plain_fit`'s passes) leaves the smallest residual sum of squares.
 
@@ -1549,17 +1549,14 @@ def _coulomb_choice(first: tuple[torch.Tensor, torch.Tensor, list[str]],
     (an orthogonal transform of its rows: the same solution and residuals), one QR in
     place of K. ``first``: the first candidate's rows, measurements and names
     (:func:`_effort_solve`); ``frs``: each candidate's filtered friction regressors per
-    recording, ``groups`` their friction groups; ``factor``: those joints' factors when the
-    caller has them already (any rows with the Gram matrix of ``[Y_j | y_j | C_j^2 ...]``,
-    (6, m, P + 1 + (K - 1) n_groups)).
+    recording, ``groups`` their friction groups. :func:`_effort_solve` has those factors
+    already and calls :func:`_coulomb_best` on them.
     """
     Y, yy, _ = first
     off = 0 if has_target else 10  # without a target its phi columns are left out
     Yb = Y[..., off:]
     N, _, P = Yb.shape
     cands = list(frs)
-    if factor is not None:
-        return _coulomb_best(factor, cands, N, P, n_groups, off)[0]
     extra = []
     for vc in cands[1:]:
         E = Y.new_zeros(N, 6, n_groups)

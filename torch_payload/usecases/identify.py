@@ -1470,8 +1470,7 @@ def _effort_solve(dyn: RobotDynamics, recordings: list[_EffortRecording], method
     sel = kept[off:] + list(range(P, R.shape[-1]))  # kept columns, y, the extra Coulomb
     Y = Y[..., kept]
     # the choice, and the chosen rows' factors: the solve's weighted passes start from them
-    vc, Rk = _coulomb_best(R[..., sel], list(frs), n_tot, len(sel) - 1 - (len(cands) - 1)
-                           * n_groups, n_groups, off)
+    vc, Rk = _coulomb_best(R[..., sel], cands, n_tot, len(kept) - off, n_groups, off)
     if vc != vc0:
         for rows_i, c0, fr in coulomb_cols(vc):
             Y[rows_i, :, c0:c0 + 12] = fr

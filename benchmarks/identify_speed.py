@@ -1,6 +1,7 @@
 """The batch identification end to end, both routes: a 50 s recording and its 40 s calibration.
 
-    nice .venv/bin/python benchmarks/identify_speed.py [--repeats 5] [--rate 100]
+    nice .venv/bin/python benchmarks/identify_speed.py [--repeats 5] [--rate 100] \
+        [--baseline OTHER_CHECKOUT]
 
 Simulates (once, cached in ``data/identify_speed/``) a 50 s ``excitation`` recording of the
 nominal UR5 holding a 1.2 kg box and a 40 s gripper-only one, ``realistic`` noise, resampled
@@ -11,6 +12,11 @@ wall clock and the process's CPU time, median and worst of ``--repeats`` (the fi
 each route warms the caches of the URDF readers and is not counted; it is reported apart).
 Issue 20's target: under 0.5 s on both routes. On a shared machine the wall clock carries
 the other load; the CPU time much less so.
+
+``--baseline DIR`` also times the package of another checkout (e.g. ``git worktree add
+/tmp/base <commit>``) on the same files, side by side: each round runs one process of this
+tree and one of the other, alternately, ``--repeats`` calls each after a warm-up call, and
+the table gives both medians and their ratio (the load moves both alike).
 """
 
 from __future__ import annotations
@@ -99,17 +105,72 @@ def _time(data: Path, cal: Path, source: str, repeats: int) -> dict[str, Any]:
             "samples": int(first.result.n_samples)}
 
 
+def _child(tree: Path, data: Path, cal: Path, repeats: int) -> dict[str, list[float]]:
+    """CPU seconds of ``repeats`` calls per route in a fresh process importing the package
+    of ``tree`` (after one warm-up call each)."""
+    import json
+    import subprocess
+
+    code = ("import os, sys, json, time\n"
+            "import torch\n"
+            "torch.set_num_threads(1)\n"
+            "from torch_payload.usecases.identify import identify_payload\n"
+            "d, c, n = sys.argv[1], sys.argv[2], int(sys.argv[3])\n"
+            "out = {}\n"
+            "for src in ('wrench', 'effort'):\n"
+            "    identify_payload(d, calibration=c, source=src)\n"
+            "    ts = []\n"
+            "    for _ in range(n):\n"
+            "        t = time.process_time()\n"
+            "        identify_payload(d, calibration=c, source=src)\n"
+            "        ts.append(time.process_time() - t)\n"
+            "    out[src] = ts\n"
+            "print(json.dumps(out))\n")
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    done = subprocess.run([sys.executable, "-c", code, str(data), str(cal), str(repeats)],
+                          env=env, cwd=str(tree), capture_output=True, text=True, check=True)
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def _side_by_side(base: Path, data: Path, cal: Path, repeats: int, rounds: int = 3
+                  ) -> dict[str, Any]:
+    if not (base / "torch_payload" / "__init__.py").exists():
+        raise SystemExit(f"--baseline: expected a checkout with torch_payload/, got {base}")
+    times: dict[str, dict[str, list[float]]] = {"this": {}, "baseline": {}}
+    for _ in range(rounds):
+        for name, tree in (("baseline", base), ("this", ROOT)):
+            for src, ts in _child(tree, data, cal, repeats).items():
+                times[name].setdefault(src, []).extend(ts)
+    import subprocess
+
+    commit = subprocess.run(["git", "-C", str(base), "rev-parse", "--short", "HEAD"],
+                            capture_output=True, text=True, check=False).stdout.strip()
+    out: dict[str, Any] = {"baseline": str(base), "commit": commit or "?", "rounds": rounds,
+                           "cpu_s": times}
+    for src in ("wrench", "effort"):
+        a, b = (statistics.median(times[k][src]) for k in ("this", "baseline"))
+        out[src] = {"this_median_s": a, "baseline_median_s": b, "ratio": b / a,
+                    "this_worst_s": max(times["this"][src]),
+                    "baseline_worst_s": max(times["baseline"][src])}
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--rate", type=float, default=100.0)
+    ap.add_argument("--baseline", type=Path, default=None,
+                    help="another checkout to time side by side (its package, same files)")
     args = ap.parse_args()
     torch.set_num_threads(1)
     data, cal = _recordings(args.rate)
     rows = [_time(data, cal, source, args.repeats) for source in ("wrench", "effort")]
+    side = (None if args.baseline is None
+            else _side_by_side(args.baseline.resolve(), data, cal, args.repeats))
     load = os.getloadavg()
-    write_result("identify_speed", {"args": vars(args), "rows": rows, "load_avg": load,
-                                    "target_s": TARGET_S})
+    write_result("identify_speed", {"args": {**vars(args), "baseline": str(args.baseline)},
+                                    "rows": rows, "load_avg": load, "target_s": TARGET_S,
+                                    "side_by_side": side})
     lines = ["## Batch identification end to end (`identify_speed.py`, nominal plant)", "",
              f"A 50 s `excitation` recording (1.2 kg box, `realistic` noise, resampled to "
              f"{args.rate:g} Hz) and its 40 s gripper-only calibration, `identify_payload` as "
@@ -125,6 +186,16 @@ def main() -> int:
                      f"| {r['cpu_median_s']:.2f} ({r['cpu_worst_s']:.2f}) | "
                      f"{r['first_call_wall_s']:.2f} / {r['first_call_cpu_s']:.2f} | "
                      f"{r['mass_kg']:.4f} +- {r['mass_std_kg']:.4f} | {met} (CPU) |")
+    if side is not None:
+        lines += ["", f"Side by side with the package of commit {side['commit']} (the same "
+                  f"files; {side['rounds']} rounds of one process each, alternately, "
+                  f"{args.repeats} calls a process): CPU s median (worst).", "",
+                  "| route | this tree | baseline | baseline / this |", "|---|---|---|---|"]
+        for src in ("wrench", "effort"):
+            r = side[src]
+            lines.append(f"| {src} | {r['this_median_s']:.3f} ({r['this_worst_s']:.3f}) | "
+                         f"{r['baseline_median_s']:.3f} ({r['baseline_worst_s']:.3f}) | "
+                         f"{r['ratio']:.2f}x |")
     text = "\n".join(lines)
     print(text)
     update_readme("identify_speed", text)

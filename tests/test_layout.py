@@ -11,7 +11,8 @@ import sys
 import pytest
 
 #: What each subpackage may import of the package (besides the base modules
-#: ``torch_payload``, ``torch_payload.constants``, ``torch_payload._validation``), and which
+#: ``torch_payload``, ``torch_payload.constants``, ``torch_payload._validation``,
+#: ``torch_payload._native``), and which
 #: heavy third-party packages it must not pull in.
 ALLOWED: dict[str, tuple[set[str], set[str]]] = {
     "rigid_body": (set(), {"mujoco", "lightning", "gpytorch"}),
@@ -29,7 +30,8 @@ ALLOWED: dict[str, tuple[set[str], set[str]]] = {
     "usecases": ({"rigid_body", "description", "kinematics", "datasets", "signal", "sim",
                   "models", "lightning"}, set()),
 }
-BASE = {"torch_payload", "torch_payload.constants", "torch_payload._validation"}
+BASE = {"torch_payload", "torch_payload.constants", "torch_payload._validation",
+        "torch_payload._native"}
 
 _PROBE = """
 import importlib, json, pkgutil, sys

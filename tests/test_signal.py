@@ -144,3 +144,76 @@ def test_differentiate_shapes_torch_and_errors() -> None:
         differentiate(np.zeros(100), RATE, method="savgol", window=8)
     with pytest.raises(ValueError, match="method"):
         differentiate(np.zeros(100), RATE, method="spline")  # type: ignore[call-overload]
+
+
+# ------------------------------------------------ many channels: the in-place filter
+def _native_filter_state(monkeypatch: pytest.MonkeyPatch, on: bool) -> None:
+    """The native filter as built (``on``) or absent (SciPy's path)."""
+    from torch_payload.signal import _native_sos
+
+    if not on:
+        monkeypatch.setattr(_native_sos, "_state", {"fn": None})
+
+
+def test_native_filter_is_built_where_a_compiler_is() -> None:
+    import os
+    import shutil
+
+    from torch_payload._native import NATIVE_ENV
+    from torch_payload.signal import _native_sos
+
+    if os.environ.get(NATIVE_ENV) == "0" or shutil.which(os.environ.get("CC") or "cc") is None:
+        pytest.skip("no C compiler here (or the native code is off): SciPy's path runs")
+    assert _native_sos._function() is not None
+
+
+@pytest.mark.parametrize("order", [1, 2, 3, 4, 5])
+def test_lowpass_is_scipys_sosfiltfilt_to_the_bit(order: int) -> None:
+    """The in-place filter runs SciPy's operations in SciPy's order: equal to the bit, for
+    odd and even orders, at the shortest length the padding allows and a long one."""
+    gen = np.random.default_rng(order)
+    sos = sps.butter(order, 7.0, btype="low", fs=RATE, output="sos")
+    pad = lowpass_padlen(order)
+    for n in (pad + 1, pad + 2, 333):
+        x = gen.standard_normal((n, 11)) * 10.0 ** gen.uniform(-4, 4, 11)
+        got = lowpass(x, RATE, 7.0, order=order)
+        ref = sps.sosfiltfilt(sos, x, axis=0, padlen=pad)
+        assert np.array_equal(got, ref), float(np.abs(got - ref).max())
+
+
+@pytest.mark.parametrize("native", [True, False])
+def test_lowpass_segments_filters_each_segment_and_keeps_zero_channels(
+        native: bool, monkeypatch: pytest.MonkeyPatch) -> None:
+    from torch_payload.signal import lowpass_segments
+
+    _native_filter_state(monkeypatch, native)
+    gen = np.random.default_rng(3)
+    lengths = [40, 17, 120]
+    x = gen.standard_normal((sum(lengths), 4, 5)).cumsum(0)
+    x[:, 1, 2] = 0.0  # a zero channel
+    x[:40, 3, 0] = 0.0  # zero in one segment only
+    got = lowpass_segments(torch.from_numpy(x), RATE, lengths=lengths)
+    assert isinstance(got, torch.Tensor) and got.shape == x.shape
+    start = 0
+    for k in lengths:
+        seg = x[start:start + k]
+        ref = sps.sosfiltfilt(sps.butter(4, DEFAULT_CUTOFF_HZ, fs=RATE, output="sos"),
+                              seg, axis=0, padlen=lowpass_padlen())
+        assert np.array_equal(got.numpy()[start:start + k], ref)
+        start += k
+    assert not got[:, 1, 2].any()
+    assert not got[:40, 3, 0].any() and got[40:, 3, 0].any()
+
+
+def test_lowpass_segments_refusals() -> None:
+    from torch_payload.signal import lowpass_segments
+
+    x = np.zeros((60, 3))
+    with pytest.raises(ValueError, match="lengths: expected segment lengths adding up to "
+                                         "the 60 samples"):
+        lowpass_segments(x, RATE, lengths=[30, 20])
+    with pytest.raises(ValueError, match="expected more than 15 samples in each segment"):
+        lowpass_segments(x, RATE, lengths=[50, 10])
+    x[33, 1] = np.inf
+    with pytest.raises(ValueError, match="x: expected finite values, found 1 NaN/inf"):
+        lowpass_segments(x, RATE, lengths=[30, 30])

@@ -12,7 +12,7 @@ too: the results are the Python kernel's (the tests compare them).
 
 Optional by design: where no compiler is found, or compiling fails, :func:`native_kernel`
 returns None and the caller keeps the Python kernel (``TORCH_PAYLOAD_NATIVE=0`` turns it
-off, ``CC`` names the compiler: :mod:`torch_payload.rigid_body._native`, which builds it).
+off, ``CC`` names the compiler: :mod:`torch_payload._native`, which builds it).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ import re
 from collections.abc import Callable
 
 from torch_payload.kinematics.compiled import Kernel
-from torch_payload.rigid_body._native import NATIVE_ENV, compile_c
+from torch_payload._native import NATIVE_ENV, compile_c
 
 __all__ = ["NATIVE_ENV", "NativeKernel", "native_kernel"]
 
@@ -44,8 +44,7 @@ class NativeKernel:
 
 
 def native_kernel(kernel: Kernel) -> NativeKernel | None:
-    """``kernel`` compiled to machine code (:func:`torch_payload.rigid_body._native.
-    compile_c`), or None where that is not available (no compiler, a failed compile,
+    """``kernel`` compiled to machine code (:func:`torch_payload._native.compile_c`), or None where that is not available (no compiler, a failed compile,
     ``TORCH_PAYLOAD_NATIVE=0``, a kernel without C source)."""
     if not kernel.c_source or _LITERAL.search(kernel.c_source):
         return None  # (a non-finite constant has no C literal)

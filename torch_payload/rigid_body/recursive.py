@@ -782,7 +782,7 @@ class _NativeUpdate:
 
     @classmethod
     def build(cls, est: RecursiveEstimator) -> _NativeUpdate | None:
-        from torch_payload.rigid_body._native import compile_c, lapack_pointer
+        from torch_payload._native import compile_c, lapack_pointer
 
         dposv = lapack_pointer("dposv")
         if dposv is None:

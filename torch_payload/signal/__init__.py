@@ -14,6 +14,7 @@ from torch_payload.signal.zero_phase import (
     differentiate,
     lowpass,
     lowpass_padlen,
+    lowpass_segments,
 )
 
 __all__ = [
@@ -26,4 +27,5 @@ __all__ = [
     "filter_variance_inflation",
     "lowpass",
     "lowpass_padlen",
+    "lowpass_segments",
 ]

@@ -35,6 +35,7 @@ __all__ = [
     "differentiate",
     "lowpass",
     "lowpass_padlen",
+    "lowpass_segments",
 ]
 
 #: Default low-pass cut-off [Hz] for identification preprocessing.
@@ -201,8 +202,85 @@ def lowpass(
             f"zero-phase filter (its edge padding), got {n}; filter a longer trajectory, "
             "lower the order, or skip filtering for this one"
         )
+    if ax == 0:  # time first: the segment filter's in-place path, the same numbers
+        zi = _sos_zi(float(rate_hz), float(cutoff_hz), int(order))
+        return _back(_filter_segments(arr, sos, zi, padlen, [n]), ref)
     out: _Array = _sps.sosfiltfilt(sos, arr, axis=ax, padlen=padlen)
     return _back(out, ref)
+
+
+@functools.lru_cache(maxsize=64)
+def _sos_zi(rate_hz: float, cutoff_hz: float, order: int) -> _Array:
+    zi: _Array = _sps.sosfilt_zi(_butter_sos(rate_hz, cutoff_hz, order))
+    return zi
+
+
+@overload
+def lowpass_segments(x: torch.Tensor, rate_hz: float, cutoff_hz: float = ..., *,
+                     lengths: tuple[int, ...] | list[int] | None = ..., order: int = ...
+                     ) -> torch.Tensor: ...
+@overload
+def lowpass_segments(x: npt.ArrayLike, rate_hz: float, cutoff_hz: float = ..., *,
+                     lengths: tuple[int, ...] | list[int] | None = ..., order: int = ...
+                     ) -> _Array: ...
+def lowpass_segments(
+    x: Any,
+    rate_hz: float,
+    cutoff_hz: float = DEFAULT_CUTOFF_HZ,
+    *,
+    lengths: tuple[int, ...] | list[int] | None = None,
+    order: int = DEFAULT_ORDER,
+) -> _Array | torch.Tensor:
+    """:func:`lowpass` along axis 0 of ``x`` (N, ...), each segment of ``lengths``
+    consecutive samples (one trajectory each; default: one segment) filtered on its own, for
+    arrays of many channels (a regression's rows: (N, outputs, unknowns)).
+
+    The same numbers as :func:`lowpass` of each segment, to the bit, with two savings: a
+    channel that is zero in every sample is zero after the filter and is not filtered (a
+    link regressor is zero above its diagonal, ~40 % of it), and where a C compiler is
+    available the channels are filtered together in place
+    (:mod:`torch_payload.signal._native_sos`) rather than copied channel by channel
+    through ``scipy.signal.sosfiltfilt``, which it falls back to.
+
+    Raises:
+        ValueError: as :func:`lowpass` (non-finite input, a bad cut-off, a segment not
+            longer than the padding), or ``lengths`` that do not add up to N.
+    """
+    arr, ref = _to_numpy("x", x)
+    n = arr.shape[0]
+    parts = [n] if lengths is None else [int(k) for k in lengths]
+    if sum(parts) != n or min(parts, default=0) < 0:
+        raise ValueError(f"lengths: expected segment lengths adding up to the {n} samples of "
+                         f"x, got {parts[:8]}{'...' if len(parts) > 8 else ''} "
+                         f"(sum {sum(parts)})")
+    sos = butter_sos(rate_hz, cutoff_hz, order)
+    padlen = lowpass_padlen(order)
+    if short := [k for k in parts if k <= padlen]:
+        raise ValueError(
+            f"x: expected more than {padlen} samples in each segment for an order-{order} "
+            f"zero-phase filter (its edge padding), got {short[0]}; filter longer "
+            "trajectories, lower the order, or skip filtering for them")
+    zi = _sos_zi(float(rate_hz), float(cutoff_hz), int(order))
+    return _back(_filter_segments(arr, sos, zi, padlen, parts), ref)
+
+
+def _filter_segments(arr: _Array, sos: _Array, zi: _Array, padlen: int, parts: list[int]
+                     ) -> _Array:
+    """``sosfiltfilt`` along axis 0 of each segment of ``arr`` (checked finite, each
+    segment longer than ``padlen``), the zero channels left zero unfiltered."""
+    from torch_payload.signal._native_sos import native_sosfiltfilt
+
+    n = arr.shape[0]
+    flat = np.ascontiguousarray(arr.reshape(n, -1))
+    live = np.flatnonzero(np.any(flat != 0, axis=0))
+    out = np.zeros_like(flat)  # numpy's allocation: huge pages for a large array
+    start = 0
+    for k in parts:
+        seg, dst = flat[start:start + k], out[start:start + k]
+        start += k
+        if not native_sosfiltfilt(sos, zi, padlen, seg, dst, live):
+            dst[:, live] = _sps.sosfiltfilt(sos, seg[:, live], axis=0, padlen=padlen)
+    return out.reshape(arr.shape)
 
 
 @overload

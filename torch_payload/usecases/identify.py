@@ -94,7 +94,13 @@ from torch_payload.rigid_body.identification import (
     solve_joint,
 )
 from torch_payload.rigid_body.identification._linalg import row_factor
-from torch_payload.signal import DEFAULT_CUTOFF_HZ, differentiate, lowpass, lowpass_padlen
+from torch_payload.signal import (
+    DEFAULT_CUTOFF_HZ,
+    differentiate,
+    lowpass,
+    lowpass_padlen,
+    lowpass_segments,
+)
 from torch_payload.usecases._inputs import (
     as_dataset,
     check_gripper_only,
@@ -133,25 +139,12 @@ class Signals:
 
     def filter_rows(self, x: torch.Tensor) -> torch.Tensor:
         """The pending low-pass, per trajectory along dim 0 of ``x`` (N, ...) (identity
-        when nothing is pending)."""
+        when nothing is pending); channels that are zero throughout stay zero unfiltered
+        (:func:`~torch_payload.signal.lowpass_segments`)."""
         if self.pending_cutoff_hz is None:
             return x
-        # the filter runs channel by channel and keeps a zero channel zero: only the
-        # others are filtered (a link regressor is zero above its diagonal, ~40 %)
-        flat = x.reshape(len(x), -1)
-        live = (flat != 0).any(0)  # NaN is not zero: a NaN column is filtered as it is
-        if bool(live.all()):
-            return self._lowpass(x)
-        out = torch.zeros_like(flat)
-        out[:, live] = self._lowpass(flat[:, live])
-        return out.reshape(x.shape)
-
-    def _lowpass(self, x: torch.Tensor) -> torch.Tensor:
-        assert self.pending_cutoff_hz is not None
-        if len(self.lengths) == 1:  # one trajectory: no parts to join (and copy)
-            return lowpass(x, self.rate_hz, self.pending_cutoff_hz)
-        parts = torch.split(x, list(self.lengths))
-        return torch.cat([lowpass(part, self.rate_hz, self.pending_cutoff_hz) for part in parts])
+        return lowpass_segments(x, self.rate_hz, self.pending_cutoff_hz,
+                                lengths=self.lengths or None)
 
 
 def preprocess(ds: Dataset, *, cutoff_hz: float | None = DEFAULT_CUTOFF_HZ,
@@ -1414,8 +1407,10 @@ def _effort_solve(dyn: RobotDynamics, recordings: list[_EffortRecording], method
     load0 = fric0 + 12 * n_groups
     ref0 = load0 + (6 if LOAD_FRICTION else 0)
     gain0 = ref0 + (9 if ref is not None else 0)
-    Y = torch.zeros(n_tot, 6, first + n_links, dtype=dt)
-    yy = torch.empty(n_tot, 6, dtype=dt)
+    # numpy's allocations (huge pages for large arrays: torch's fault in a large array
+    # page by page, which on a virtual machine costs as much as filling it)
+    Y = torch.from_numpy(np.zeros((n_tot, 6, first + n_links), dtype=_np_dtype(dt)))
+    yy = torch.from_numpy(np.empty((n_tot, 6), dtype=_np_dtype(dt)))
 
     def coulomb_cols(vc: float) -> list[tuple[slice, int, torch.Tensor]]:
         """Per recording: its rows, its friction group's first column, its columns."""
@@ -1447,15 +1442,17 @@ def _effort_solve(dyn: RobotDynamics, recordings: list[_EffortRecording], method
         yy[rows_i] = y
     # column k of the other candidates' Coulomb terms: joint j's rows, group g
     cands = list(COULOMB_VELOCITY_CANDIDATES)
-    extra = Y.new_zeros(n_tot, 6, (len(cands) - 1) * n_groups)
+    extra = torch.from_numpy(np.zeros((n_tot, 6, (len(cands) - 1) * n_groups),
+                                      dtype=_np_dtype(dt)))
     for k, vc in enumerate(cands[1:]):
         for rows_i, c0, fr in coulomb_cols(vc):
             g = (c0 - fric0) // 12
             extra[rows_i, :, k * n_groups + g] = torch.diagonal(fr[..., 1::2], dim1=-2,
                                                                 dim2=-1)
     P = Y.shape[-1]
-    R = torch.stack([row_factor(torch.cat((Y[:, j], yy[:, j, None], extra[:, j]), 1))
-                     for j in range(6)])  # (6, C, C)
+    Yn, yn, en = Y.numpy(), yy.numpy(), extra.numpy()
+    R = torch.stack([row_factor(torch.from_numpy(np.concatenate(
+        (Yn[:, j], yn[:, j, None], en[:, j]), 1))) for j in range(6)])  # (6, C, C)
     if calibrate_links:
         # the identifiable link columns hardly depend on the Coulomb smoothing: chosen
         # once, with the first candidate's friction columns
@@ -1468,7 +1465,7 @@ def _effort_solve(dyn: RobotDynamics, recordings: list[_EffortRecording], method
     has_target = any(r.payload == "target" for r in recordings)
     off = 0 if has_target else 10  # without a target its phi columns are left out
     sel = kept[off:] + list(range(P, R.shape[-1]))  # kept columns, y, the extra Coulomb
-    Y = Y[..., kept]
+    Y = torch.from_numpy(Yn[..., kept])
     # the choice, and the chosen rows' factors: the solve's weighted passes start from them
     vc, Rk = _coulomb_best(R[..., sel], cands, n_tot, len(kept) - off, n_groups, off)
     if vc != vc0:
@@ -1513,6 +1510,11 @@ def _effort_solve(dyn: RobotDynamics, recordings: list[_EffortRecording], method
     return EffortSolve(res, vc, gains)
 
 
+def _np_dtype(dtype: torch.dtype) -> Any:
+    """numpy's dtype for a torch float dtype."""
+    return torch.empty(0, dtype=dtype).numpy().dtype
+
+
 def _filtered_friction(dyn: RobotDynamics, sig: Signals, vc: float,
                        viscous: torch.Tensor | None = None) -> torch.Tensor:
     """``sig.filter_rows(dyn.friction_regressor(sig.qd, coulomb_velocity=vc))`` (N, n, 2 n),
@@ -1526,7 +1528,7 @@ def _filtered_friction(dyn: RobotDynamics, sig: Signals, vc: float,
     if viscous is None:
         viscous = sig.filter_rows(sig.qd)
     coulomb = sig.filter_rows(coulomb_term(sig.qd, vc))
-    out = sig.qd.new_zeros(len(sig.qd), n, 2 * n)
+    out = torch.from_numpy(np.zeros((len(sig.qd), n, 2 * n), dtype=_np_dtype(sig.qd.dtype)))
     j = torch.arange(n)
     out[:, j, 2 * j] = viscous
     out[:, j, 2 * j + 1] = coulomb

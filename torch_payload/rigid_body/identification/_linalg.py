@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 from torch_payload.rigid_body.identification._knobs import RANK_RTOL
@@ -109,13 +110,22 @@ def row_factor(X: torch.Tensor) -> torch.Tensor:
     regressor are zero in the columns of the links before it and of the other joints'
     friction, often half of them, and Householder QR costs ``O(m c^2)``."""
     m, c = X.shape
-    live = (X != 0).any(0)  # a NaN is not zero: it reaches the QR as it would
-    k = int(live.sum())
+    if X.device.type == "cpu" and not X.requires_grad:
+        # numpy's test and gather: torch's reduction across rows of a row-major array is
+        # several times slower, and its large allocations fault in page by page
+        a = X.numpy()
+        live = torch.from_numpy(np.any(a != 0, axis=0))  # NaN is not zero: it reaches the QR
+        k = int(live.sum())
+        Xl = X if k == c else torch.from_numpy(a[:, live.numpy()])
+    else:
+        live = (X != 0).any(0)
+        k = int(live.sum())
+        Xl = X if k == c else X[:, live]
     if k == c:
         return torch.linalg.qr(X, mode="r").R
     R = X.new_zeros(min(m, c), c)
     if k:
-        Rl = torch.linalg.qr(X[:, live], mode="r").R  # (min(m, k), k)
+        Rl = torch.linalg.qr(Xl, mode="r").R  # (min(m, k), k)
         R[:len(Rl), live] = Rl
     return R
 

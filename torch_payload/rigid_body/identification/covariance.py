@@ -18,6 +18,7 @@ impulse response (:func:`torch_payload.usecases.identify.identify_payload` uses
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 from torch_payload.rigid_body.identification._linalg import _Factor
@@ -32,22 +33,34 @@ __all__ = [
 def _lagged_meat(g: torch.Tensor, problem: _Problem) -> torch.Tensor:
     """``sum_l (1 - |l|/(L+1)) sum_n g_n g_{n+l}^T`` over lags ``|l| <= L`` (Bartlett,
     Newey–West), within each recording; ``g``: (n_clusters, p) per-sample scores."""
-    # sum_l w_l (G_{:-l}^T G_{l:} + its transpose) = G^T (K G), K the banded Toeplitz
-    # matrix of the weights: the lags as shifted sums of the scores (cheap, n x p each),
-    # then one product, in place of one n x p x p product per lag
+    # sum_l w_l (G_{:-l}^T G_{l:} + its transpose) = G^T H, H = K G with K the banded
+    # Toeplitz matrix of the weights: one product in place of one n x p x p product per lag
     L = problem.lags
     H = g.clone()
     start = 0
     for rec in problem.recordings:
-        gs = g[start:start + rec.n_samples]
-        hs = H[start:start + rec.n_samples]
-        start += rec.n_samples
-        for lag in range(1, min(L, rec.n_samples - 1) + 1):
-            wl = 1.0 - lag / (L + 1)
-            hs[:-lag].add_(gs[lag:], alpha=wl)
-            hs[lag:].add_(gs[:-lag], alpha=wl)
+        n = rec.n_samples
+        if L > 0 and n > 1:
+            H[start:start + n] = _bartlett_smooth(g[start:start + n], L)
+        start += n
     meat = g.T @ H
     return 0.5 * (meat + meat.T)
+
+
+def _bartlett_smooth(g: torch.Tensor, L: int) -> torch.Tensor:
+    """``h_n = sum_{|l| <= L} (1 - |l|/(L+1)) g_{n+l}`` along dim 0, ``g`` zero outside its
+    rows. The Bartlett weights ``(L + 1 - |l|)`` are a box of ``L + 1`` samples convolved
+    with itself, and a box sum is a difference of running sums: two running sums, whatever
+    ``L``, in place of ``2 L`` shifted additions. (The scores sum to about zero, the normal
+    equations' condition, so the running sums stay small and the differences lose ~1e-14.)"""
+    n, p = g.shape
+    w = L + 1
+    zero = g.new_zeros(1, p)
+    padded = torch.cat((g.new_zeros(L, p), g, g.new_zeros(L, p)))
+    c = torch.cat((zero, padded.cumsum(0)))  # c[k] = sum of the first k padded rows
+    box = c[w:] - c[:-w]  # box[m] = sum of padded rows m .. m + L  (n + L rows)
+    c2 = torch.cat((zero, box.cumsum(0)))
+    return (c2[w:w + n] - c2[:n]) / w
 
 
 def _cluster_sums(A: torch.Tensor, v: torch.Tensor, problem: _Problem) -> torch.Tensor:
@@ -59,6 +72,11 @@ def _cluster_sums(A: torch.Tensor, v: torch.Tensor, problem: _Problem) -> torch.
     k = M // nc if nc else 0
     if nc and M == nc * k and torch.equal(problem.cluster,
                                           torch.arange(M, device=A.device) // k):
+        if A.device.type == "cpu" and not (A.requires_grad or v.requires_grad):
+            # numpy's einsum is one loop here; torch's goes through a batched product of
+            # tiny matrices, 5x slower
+            return torch.from_numpy(np.einsum("ckp,ck->cp", A.numpy().reshape(nc, k, p),
+                                              v.numpy().reshape(nc, k)))
         return torch.einsum("ckp,ck->cp", A.reshape(nc, k, p), v.reshape(nc, k))
     return torch.zeros(nc, p, dtype=A.dtype).index_add_(0, problem.cluster, A * v[:, None])
 

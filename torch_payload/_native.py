@@ -1,7 +1,8 @@
 """Small C functions compiled at run time with the system's C compiler, loaded through
-:mod:`ctypes`: the machinery under the per-sample fast paths
-(:mod:`torch_payload.kinematics.native`, :class:`~torch_payload.rigid_body.recursive.
-RecursiveEstimator`'s update). Here, at the bottom layer, so that every layer may use it.
+:mod:`ctypes`: the machinery under the fast paths (:mod:`torch_payload.kinematics.native`,
+:class:`~torch_payload.rigid_body.recursive.RecursiveEstimator`'s update, the zero-phase
+filter of :mod:`torch_payload.signal.zero_phase`). Beside ``_validation``, below every
+layer, so that every layer may use it.
 
 Optional by design: where no compiler is found, or compiling fails, :func:`compile_c`
 returns None and the caller keeps its Python / numpy path. ``TORCH_PAYLOAD_NATIVE=0``

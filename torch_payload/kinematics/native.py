@@ -21,8 +21,8 @@ import ctypes
 import re
 from collections.abc import Callable
 
-from torch_payload.kinematics.compiled import Kernel
 from torch_payload._native import NATIVE_ENV, compile_c
+from torch_payload.kinematics.compiled import Kernel
 
 __all__ = ["NATIVE_ENV", "NativeKernel", "native_kernel"]
 
@@ -44,7 +44,8 @@ class NativeKernel:
 
 
 def native_kernel(kernel: Kernel) -> NativeKernel | None:
-    """``kernel`` compiled to machine code (:func:`torch_payload._native.compile_c`), or None where that is not available (no compiler, a failed compile,
+    """``kernel`` compiled to machine code (:func:`torch_payload._native.compile_c`), or
+    None where that is not available (no compiler, a failed compile,
     ``TORCH_PAYLOAD_NATIVE=0``, a kernel without C source)."""
     if not kernel.c_source or _LITERAL.search(kernel.c_source):
         return None  # (a non-finite constant has no C literal)

@@ -36,11 +36,16 @@ script says so and exits 0 when they are absent). Steps:
    run's rms as its variance), the physics route, ``identify --source effort`` with the
    unloaded run as calibration (as ``benchmarks/real_ur10e.py``); and the same isolation
    on the unloaded run itself (truth 0).
-5. **Replay**: the loaded run streamed through the calibrated GP one sample at a time
-   (its precomputed fast path, mean and variance), latency per sample. ``torch-payload
-   live`` cannot do this: it simulates new trajectories and needs a wrench model.
+5. **Replay**: the loaded run streamed through the calibrated GP one sample at a time, as
+   ``torch-payload replay --effort CKPT --data loaded.parquet`` runs it
+   (:func:`torch_payload.usecases.replay.replay_recording`: the deployed TorchScript GP,
+   its bounded rank-32 variance, the prior by compiled code, one thread, the collector
+   paused): latency per sample (wall and thread CPU), the stream against the batch
+   prediction, and the payload identified from the streamed isolated torques.
 
-Writes ``benchmarks/results/real_ur10e_gp.json`` and prints a markdown table.
+Writes ``benchmarks/results/real_ur10e_gp.json`` and its table into
+``benchmarks/README.md`` and prints it; a short run (``--max-epochs``) prints its table and
+writes its JSON to a temporary file instead, leaving the config's run in place.
 """
 
 from __future__ import annotations
@@ -183,27 +188,28 @@ def isolate(frame: Any, model: Any, chain: Any) -> dict[str, Any]:
                            gain_std=GAIN_STD).to_dict()
 
 
-def replay(model: Any, x: Any) -> dict[str, Any]:
-    """Stream ``x: (N, 18)`` through the model's fast path one sample at a time."""
-    import numpy as np
+def replay(ckpt: Path, model: Any) -> dict[str, Any]:
+    """The loaded run replayed as a user replays it (``torch-payload replay``'s use case,
+    :func:`torch_payload.usecases.replay.replay_recording`), its stream against the batch
+    prediction of the same checkpoint."""
     import torch
 
-    fast = model.gp.fast(variance=True)
-    times = np.empty(len(x))
-    means = []
+    from torch_payload.usecases.replay import replay_recording
+
+    path = DATA / f"{LOADED}.parquet"
+    res = replay_recording(ckpt, path, out_dir=None, gain_std=GAIN_STD, cutoff_hz=CUTOFF_HZ)
+    x, _, _ = _xy([path])
     with torch.no_grad():
-        fast.predict(x[:1])  # warm
-        for i in range(len(x)):
-            t0 = time.perf_counter()
-            mean, _ = fast.predict(x[i:i + 1])
-            times[i] = time.perf_counter() - t0
-            means.append(mean)
-        batch, _ = fast.predict(x)
-    streamed = torch.cat(means)
-    return {"samples": len(x), "latency_ms_median": 1e3 * float(np.median(times)),
-            "latency_ms_p99": 1e3 * float(np.percentile(times, 99)),
-            "latency_ms_max": 1e3 * float(times.max()),
-            "streamed_equals_batch_Nm": float((streamed - batch).abs().max())}
+        batch, _ = model.predict(x)
+    cols = [f"{c}_pred" for c in model.feature_set.targets]
+    streamed = torch.from_numpy(res.stream[cols].to_numpy("float64", copy=True))
+    wall, cpu = res.latency_ms["wall"], res.latency_ms["thread CPU"]
+    return {"samples": len(x), "latency_ms_median": wall["p50"],
+            "latency_ms_p99": wall["p99"], "latency_ms_max": wall["max"],
+            "cpu_ms_median": cpu["p50"], "cpu_ms_p99": cpu["p99"],
+            "streamed_equals_batch_Nm": float((streamed - batch).abs().max()),
+            "payload": res.payload, "predictor": res.info["predictor"],
+            "variance_rank": res.info["variance_rank"]}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -235,7 +241,7 @@ def main(argv: list[str] | None = None) -> int:
     train_files, test_files, val_files = _test_files()
     unseen = [*test_files, DATA / f"{UNLOADED}.parquet"]
     x_te, y_te, _frame_te = _xy(unseen)
-    x_ld, _, frame_ld = _xy([DATA / f"{LOADED}.parquet"])
+    _, _, frame_ld = _xy([DATA / f"{LOADED}.parquet"])
     _, _, frame_ul = _xy([DATA / f"{UNLOADED}.parquet"])
     load = os.getloadavg()
     models: dict[str, Any] = {}
@@ -247,6 +253,8 @@ def main(argv: list[str] | None = None) -> int:
             models[prior] = EffortGP.load_from_checkpoint(ckpt)
             chosen[prior] = ckpt.stem
             print(f"fit {prior}: {fit_s[prior]:.0f} s, judged {ckpt.name}", flush=True)
+            if prior == "rigid_body_calibrated":  # while its checkpoint is there
+                rep = replay(ckpt, models[prior])
     fs = resolve_features("effort")
     urdf_physics = RigidBodyPrior(fs, URDF, base_frame="base", sensor_frame="tool0")
     cal = models["rigid_body_calibrated"]
@@ -278,10 +286,6 @@ def main(argv: list[str] | None = None) -> int:
     iso["physics route (identify --source effort)"] = {
         "mass_kg": phys["mass_kg"], "mass_std": phys["std"][0], "com_m": phys["com_m"],
         "time_s": time.perf_counter() - t1}
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    rep = replay(cal, x_ld)
-    torch.set_num_threads(threads)
     result = {
         "train_files": [p.name for p in train_files], "test_files": [p.name for p in unseen],
         "val_files": [p.name for p in val_files],
@@ -291,9 +295,18 @@ def main(argv: list[str] | None = None) -> int:
         "isolation": iso, "replay": rep,
         "calibration": cal.gp.prior.calibration,
     }
-    write_result("real_ur10e_gp", result)
     print(table(result))
-    update_readme("real_ur10e_gp", table(result))
+    if args.max_epochs is None:
+        write_result("real_ur10e_gp", result)
+        update_readme("real_ur10e_gp", table(result))
+    else:  # a quick look does not replace the config's run in results/ and the README
+        import json
+
+        fd, path = tempfile.mkstemp(prefix="real_ur10e_gp_short_", suffix=".json")
+        with os.fdopen(fd, "w") as f:
+            json.dump(result, f, indent=1, default=str)
+        print(f"--max-epochs {args.max_epochs}: a short run; benchmarks/results and "
+              f"benchmarks/README.md keep the config's run; this one is in {path}")
     return 0
 
 
@@ -333,11 +346,11 @@ def table(r: dict[str, Any]) -> str:
         if "within_2sigma" in s:
             prior = name.removeprefix("GP, prior ")
             before = s.get("within_2sigma_uncalibrated")
-            cells = (s["within_2sigma"] if before is None else
-                     [f"{b:.3f} -> {a:.3f}" for b, a in zip(before, s["within_2sigma"],
-                                                           strict=True)])
+            coverage = (s["within_2sigma"] if before is None else
+                        [f"{b:.3f} -> {a:.3f}" for b, a in zip(before, s["within_2sigma"],
+                                                              strict=True)])
             lines.append(f"| {prior} | " + " | ".join(
-                c if isinstance(c, str) else f"{c:.3f}" for c in cells) + " |")
+                c if isinstance(c, str) else f"{c:.3f}" for c in coverage) + " |")
             if "std_scale" in s:
                 lines.append(f"| {prior}: std scale | "
                              + " | ".join(f"{v:.2f}" for v in s["std_scale"]) + " |")
@@ -364,11 +377,20 @@ def table(r: dict[str, Any]) -> str:
         lines.append(f"| {name} | {v['mass_kg']:.3f} | {v['mass_std']:.3f} | {err} | "
                      f"{z:.2f} | {wcells} | {com} |")
     rep = r["replay"]
-    lines += ["", f"Replay of the loaded run through the calibrated GP, one sample at a time "
-              f"(fast path, mean + variance, one thread): {rep['samples']} samples, median "
-              f"{rep['latency_ms_median']:.3f} ms, p99 {rep['latency_ms_p99']:.3f} ms; "
-              f"streamed = batch to {rep['streamed_equals_batch_Nm']:.1e} N m. Load average "
-              f"at the fits {r['load_avg_at_fit'][0]:.1f} (2 shared cores)."]
+    text = (f"Replay of the loaded run through the calibrated GP, one sample at a time, as "
+            f"`torch-payload replay` runs it ({rep.get('predictor', 'fast path')}; variance "
+            f"rank {rep.get('variance_rank')}, one thread): {rep['samples']} samples, wall "
+            f"median {rep['latency_ms_median']:.3f} ms, p99 {rep['latency_ms_p99']:.3f} ms")
+    if "cpu_ms_median" in rep:
+        text += (f" (thread CPU median {rep['cpu_ms_median']:.3f} ms, p99 "
+                 f"{rep['cpu_ms_p99']:.3f} ms)")
+    text += f"; streamed = batch to {rep['streamed_equals_batch_Nm']:.1e} N m"
+    pay = rep.get("payload") or {}
+    if pay.get("identified"):
+        text += (f"; the payload from the streamed torques {pay['mass_kg']:.3f} +- "
+                 f"{pay['mass_std']:.3f} kg (truth {MASS_KG})")
+    lines += ["", text + f". Load average at the fits {r['load_avg_at_fit'][0]:.1f} "
+              "(2 shared cores)."]
     return "\n".join(lines)
 
 

@@ -33,7 +33,7 @@ import traceback
 from collections.abc import Callable, Sequence
 from typing import Any, NoReturn
 
-from torch_payload.cli import demo, export, identify, importing, live, online, simulate
+from torch_payload.cli import demo, export, identify, importing, live, online, replay, simulate
 from torch_payload.cli._args import CommandError
 
 __all__ = ["build_parser", "main"]
@@ -43,7 +43,7 @@ LIGHTNING_COMMANDS = ("fit", "validate", "test", "predict")
 #: Each command module adds its sub-commands (heavy imports happen in their run functions).
 SUBCOMMANDS: tuple[Callable[[Any], None], ...] = (
     demo.add_parser, simulate.add_parser, identify.add_parsers, live.add_parser,
-    importing.add_import_parser, online.add_parsers, export.add_parser)
+    importing.add_import_parser, online.add_parsers, export.add_parser, replay.add_parser)
 
 
 def _run_lightning(argv: Sequence[str], debug: bool) -> int:

@@ -58,6 +58,13 @@ does it: :class:`DeployedPredictor` runs a call of at most
 the previous count. A file loaded with plain ``torch.jit.load`` is the same model, with
 the caller's thread setting.
 
+**In memory.** :func:`deploy_serial` builds the same scripted module and record without
+touching the disk (what :func:`export_serial` then saves; the file's code, buffers and
+record are what they were before this entry point existed, only its debug records, the
+source line numbers TorchScript keeps, move with this file's lines), and :func:`deploy_gp`
+one GP's part alone (an effort model without a wrench model: ``torch-payload replay``);
+both run the export's own checks.
+
 Importing this module imports neither Lightning nor GPyTorch (:func:`export_serial` does,
 through the models it is given).
 """
@@ -89,8 +96,11 @@ __all__ = [
     "FORMAT",
     "METADATA_FILE",
     "VARIANCE_RTOL",
+    "DeployedGP",
     "DeployedPredictor",
     "delta_eigh",
+    "deploy_gp",
+    "deploy_serial",
     "exact_variance",
     "export_serial",
     "load_predictor",
@@ -520,30 +530,34 @@ def _script_prior(name: str, fast: FastSVGP) -> nn.Module:
     return traced
 
 
+def _model_record(fast: FastSVGP, var: _Variance) -> dict[str, Any]:
+    """One model's part of the record: features, size, variance form and bound, prior."""
+    fs = fast.feature_set
+    assert fs is not None
+    return {
+        "features": fs.to_dict(),
+        "num_inducing": int(fast.z_scaled.shape[1]),
+        "variance_rank": var.rank,
+        "variance": {
+            "form": "exact" if var.rank is None else "low_rank_bounded",
+            "factor_dtype": None if var.rank is None else "float32",
+            # in the targets' units^2 (the bound times the target variance and scale)
+            "truncation_bound": (var.var_bound * fast.y_std.to(torch.float64).cpu()**2
+                                 * _variance_scale(fast)).tolist(),
+            "variance_scale": _variance_scale(fast).tolist(),
+            **var.info,
+        },
+        "prior": type(fast.prior).__name__ if fast.prior is not None else None,
+        "targets_units": {c: COLUMN_UNITS[c] for c in fs.targets},
+    }
+
+
 def _record(serial: "SerialPredictor", fasts: list[FastSVGP], variances: list[_Variance]
             ) -> dict[str, Any]:
     import torch_payload
 
-    models = {}
-    for role, fast, var in zip(("effort", "wrench"), fasts, variances, strict=True):
-        fs = fast.feature_set
-        assert fs is not None
-        models[role] = {
-            "features": fs.to_dict(),
-            "num_inducing": int(fast.z_scaled.shape[1]),
-            "variance_rank": var.rank,
-            "variance": {
-                "form": "exact" if var.rank is None else "low_rank_bounded",
-                "factor_dtype": None if var.rank is None else "float32",
-                # in the targets' units^2 (the bound times the target variance and scale)
-                "truncation_bound": (var.var_bound * fast.y_std.to(torch.float64).cpu()**2
-                                     * _variance_scale(fast)).tolist(),
-                "variance_scale": _variance_scale(fast).tolist(),
-                **var.info,
-            },
-            "prior": type(fast.prior).__name__ if fast.prior is not None else None,
-        }
-        models[role]["targets_units"] = {c: COLUMN_UNITS[c] for c in fs.targets}
+    models = {role: _model_record(fast, var)
+              for role, fast, var in zip(("effort", "wrench"), fasts, variances, strict=True)}
     return {
         "format": FORMAT,
         "columns": list(serial.columns),
@@ -572,6 +586,162 @@ def _probe_sensors(serial: "SerialPredictor", fasts: list[FastSVGP], n: int) -> 
             if col >= 0:
                 s[:, col] = x[:, j]
     return s
+
+
+def _check_factor_dtype(factor_dtype: torch.dtype) -> None:
+    if factor_dtype not in (torch.float32, torch.float64):
+        raise ValueError(f"factor_dtype: expected torch.float32 or torch.float64, got"
+                         f" {factor_dtype}")
+
+
+def _script_serial(serial: "SerialPredictor", rank: int | None, factor_dtype: torch.dtype
+                   ) -> tuple[torch.jit.ScriptModule, str]:
+    """The checked scripted module of ``serial`` and its JSON record (what the file holds)."""
+    names = ("effort_model", "wrench_model")
+    _check_factor_dtype(factor_dtype)
+    parts = [_model_parts(n, m, rank, factor_dtype)
+             for n, m in zip(names, (serial.effort_model, serial.wrench_model), strict=True)]
+    fasts = [f for f, _ in parts]
+    variances = [v for _, v in parts]
+    gps = [_ScriptGP(f, v, _script_prior(n, f))
+           for n, (f, v) in zip(names, parts, strict=True)]
+    with _quiet_deprecation():
+        module = torch.jit.script(_ScriptSerial(serial, gps[0], gps[1]).eval())
+    _check(serial, parts, module)
+    return module, json.dumps(_record(serial, fasts, variances), indent=1, sort_keys=True)
+
+
+@torch.no_grad()
+def deploy_serial(
+    serial: "SerialPredictor",
+    *,
+    rank: int | None = DEFAULT_RANK,
+    factor_dtype: torch.dtype = torch.float32,
+) -> DeployedPredictor:
+    """The predictor that :func:`export_serial` writes, in memory: the same scripted module
+    (built, checked against the fast path and the exact variance on probe rows) and the
+    same record, nothing written to disk.
+
+    Args:
+        serial, rank, factor_dtype: as :func:`export_serial`.
+
+    Returns:
+        a :class:`DeployedPredictor` that predicts as the loaded file would (same module,
+        same buffers; ``tests/usecases/test_deploy_in_memory.py`` checks them equal).
+
+    Raises:
+        ValueError, RuntimeError: as :func:`export_serial` (but for the path checks).
+    """
+    module, record = _script_serial(serial, rank, factor_dtype)
+    return DeployedPredictor(module, json.loads(record))
+
+
+class DeployedGP:
+    """One GP's deployed part (:func:`deploy_gp`), in memory: the scripted module of the
+    export's effort or wrench model alone.
+
+    Attributes:
+        module: TorchScript, ``module(x, variance) -> (mean, var)``: ``x: (N, D)`` float64
+            in physical units (columns ``feature_set.inputs``), ``mean: (N, T)`` in the
+            targets' units, ``var: (N, T)`` (units^2, observation noise and the std's
+            recalibration included; an empty tensor when ``variance`` is false).
+        metadata: the model's record (``features``, ``num_inducing``, ``variance_rank``,
+            ``variance``, ``prior``, ``targets_units``), as in an exported file's record.
+        feature_set: the model's columns.
+    """
+
+    def __init__(self, module: torch.jit.ScriptModule, metadata: dict[str, Any],
+                 feature_set: Any) -> None:
+        self.module = module
+        self.metadata = metadata
+        self.feature_set = feature_set
+
+    @torch.no_grad()
+    def __call__(self, x: torch.Tensor, *, variance: bool = True
+                 ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Mean and variance ``(*batch, T)`` at ``x: (*batch, D)`` (cast to float64); a
+        call of one row runs on one thread, the previous count restored. The variance is
+        ``None`` without ``variance``."""
+        d, t = self.feature_set.input_dim, self.feature_set.num_tasks
+        x = torch.as_tensor(x)
+        if x.dim() < 1 or x.shape[-1] != d:
+            raise ValueError(f"x: expected (..., {d}) (the columns {self.feature_set.inputs[0]}"
+                             f"..{self.feature_set.inputs[-1]}), got {tuple(x.shape)}")
+        batch = x.shape[:-1]
+        flat = x.reshape(-1, d).to(torch.float64)
+        with threads_for_rows(flat.shape[0]):
+            mean, var = self.module(flat, variance)
+        return mean.reshape(*batch, t), (var.reshape(*batch, t) if variance else None)
+
+
+@torch.no_grad()
+def deploy_gp(
+    model: Any,
+    *,
+    rank: int | None = DEFAULT_RANK,
+    factor_dtype: torch.dtype = torch.float32,
+    name: str = "model",
+) -> DeployedGP:
+    """One GP as :func:`export_serial` deploys each of its two, in memory: the mean the
+    fast path's (float64), the variance exact (``rank=None``) or the bounded rank-r float32
+    form of the module doc (never below the exact one), a physics prior traced into the
+    graph; checked on probe rows as the export checks its file.
+
+    Args:
+        model: a fitted :class:`~torch_payload.models.GPPredictor` (e.g. ``EffortGP.gp``),
+            or, for the exact variance only, a :class:`~torch_payload.models.fast.FastSVGP`
+            built with the exact variance and a feature set.
+        rank: variance rank per output, ``1..M``, or ``None`` (exact).
+        factor_dtype: dtype of the low-rank factors (float32 or float64).
+        name: the model's name in messages.
+
+    Returns:
+        a :class:`DeployedGP`.
+
+    Raises:
+        ValueError: a rank out of range, a FastSVGP asked for a low rank, a bad
+            ``factor_dtype``, a model without a feature set.
+        RuntimeError: the scripted module does not reproduce the fast path (a bug).
+    """
+    _check_factor_dtype(factor_dtype)
+    fast, var = _model_parts(name, model, rank, factor_dtype)
+    if fast.feature_set is None:
+        raise ValueError(f"{name}: the model has no feature set (its columns); build it from"
+                         " a GPPredictor")
+    gp = _ScriptGP(fast, var, _script_prior(name, fast))
+    with _quiet_deprecation():
+        module = torch.jit.script(gp.eval())
+    _check_gp(name, fast, var, module)
+    return DeployedGP(module, _model_record(fast, var), fast.feature_set)
+
+
+def _check_gp(name: str, fast: FastSVGP, var: _Variance, module: torch.jit.ScriptModule
+              ) -> None:
+    """:func:`deploy_gp`'s module against the fast path's mean and the exact variance on
+    probe rows around the training inputs (as :func:`_check` does for the serial file)."""
+    g = torch.Generator().manual_seed(1)
+    scale = 1.0 / fast.x_scale[0].to(torch.float64)
+    x = fast.x_shift.to(torch.float64) + scale * torch.randn(
+        4, fast.input_dim, generator=g, dtype=torch.float64)
+    mean, got = module(x, True)
+    want = fast.predict_mean(x)
+    if not torch.allclose(mean, want.to(mean), rtol=1e-9, atol=1e-12):
+        raise RuntimeError(f"{name}: the scripted mean differs from the fast path by"
+                           f" {float((mean - want).abs().max()):.3g}; this is a bug")
+    _check_variance(name, got, exact_variance(fast, var, x, var.posterior), var.rank)
+
+
+def _check_variance(name: str, got: torch.Tensor, exact: torch.Tensor, rank: int | None
+                    ) -> None:
+    """The scripted variance ``got`` against the ``exact`` one: equal for an exact export,
+    never below it for a bounded one."""
+    ratio = got / exact
+    # exact: float64 rounding only; bounded: the factors' rounding (VARIANCE_RTOL)
+    low = 1 - (1e-9 if rank is None else VARIANCE_RTOL)
+    if not bool((ratio >= low).all()) or (rank is None and not bool((ratio <= 2 - low).all())):
+        raise RuntimeError(f"export: the scripted {name} is off the exact variance by a"
+                           f" factor {float(ratio.min()):.6g}..{float(ratio.max()):.6g};"
+                           " this is a bug")
 
 
 @torch.no_grad()
@@ -616,20 +786,7 @@ def export_serial(
     if not target.parent.is_dir():
         raise ValueError(f"{target}: folder {str(target.parent)!r} does not exist; create it"
                          " first")
-    names = ("effort_model", "wrench_model")
-    if factor_dtype not in (torch.float32, torch.float64):
-        raise ValueError(f"factor_dtype: expected torch.float32 or torch.float64, got"
-                         f" {factor_dtype}")
-    parts = [_model_parts(n, m, rank, factor_dtype)
-             for n, m in zip(names, (serial.effort_model, serial.wrench_model), strict=True)]
-    fasts = [f for f, _ in parts]
-    variances = [v for _, v in parts]
-    gps = [_ScriptGP(f, v, _script_prior(n, f))
-           for n, (f, v) in zip(names, parts, strict=True)]
-    with _quiet_deprecation():
-        module = torch.jit.script(_ScriptSerial(serial, gps[0], gps[1]).eval())
-    _check(serial, parts, module)
-    record = json.dumps(_record(serial, fasts, variances), indent=1, sort_keys=True)
+    module, record = _script_serial(serial, rank, factor_dtype)
     tmp = target.with_name(f".{target.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}")
     try:
         with _quiet_deprecation():
@@ -696,12 +853,4 @@ def _check(serial: "SerialPredictor", parts: list[tuple[FastSVGP, _Variance]],
     x_w = serial.wrench_inputs(s, got["effort"])
     for name, x, (fast, var), key in (("effort_var", x_e, parts[0], "effort_var"),
                                       ("wrench_var", x_w, parts[1], "wrench_var")):
-        exact = exact_variance(fast, var, x, var.posterior)
-        ratio = got[key] / exact
-        # exact: float64 rounding only; bounded: the factors' rounding (VARIANCE_RTOL)
-        low = 1 - (1e-9 if var.rank is None else VARIANCE_RTOL)
-        if not bool((ratio >= low).all()) or (var.rank is None and not bool(
-                (ratio <= 2 - low).all())):
-            raise RuntimeError(f"export: the scripted {name} is off the exact variance by a"
-                               f" factor {float(ratio.min()):.6g}..{float(ratio.max()):.6g};"
-                               " this is a bug")
+        _check_variance(name, got[key], exact_variance(fast, var, x, var.posterior), var.rank)

@@ -334,8 +334,30 @@ class FastSVGP(nn.Module):
 
     # ------------------------------------------------------------------ prediction
 
+    def inducing_kernel_rows(self, x: torch.Tensor) -> torch.Tensor:
+        r"""The unit cross-covariance rows of inputs against the inducing points,
+
+        .. math:: \tilde k_t(x)_m = k(x, z_{t,m}) / s_t
+                  = \exp\big(-\tfrac12 \lVert (x - \bar x) / (\sigma_x \ell_t)
+                  - \tilde z_{t,m} \rVert^2\big)
+
+        (the RBF kernel with unit outputscale :math:`s_t`, in the predictor's scaled
+        units; :math:`\tilde k_t(x)^T \alpha_t` is output t's GP mean in standardized
+        units, with :attr:`alpha` holding :math:`s_t`).
+
+        Args:
+            x: ``(*batch, D)`` inputs in the units the predictor was built for (physical
+                where the standardizers were folded in); cast to the buffers' dtype.
+
+        Returns:
+            ``(*batch, T, M)``, each value in (0, 1].
+        """
+        flat, batch = self._prepare(x)
+        return self._kernel_rows(flat).reshape(*batch, self.num_tasks, -1)
+
     def _kernel_rows(self, x: torch.Tensor) -> torch.Tensor:
-        """``k(x, Z_t) / s_t`` (unit outputscale): ``(N, T, M)`` for ``x: (N, D)``."""
+        """:meth:`inducing_kernel_rows` of ``x: (N, D)`` already in the buffers' dtype,
+        unchecked (the per-sample path)."""
         u = (x.unsqueeze(-2) - self.x_shift) * self.x_scale  # (N, T, D)
         cross = torch.einsum("ntd,tmd->ntm", u, self.z_scaled)
         d2 = (u.pow(2).sum(-1, keepdim=True) - 2.0 * cross + self.z_sqnorm).clamp_min_(0.0)

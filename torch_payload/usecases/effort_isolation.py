@@ -310,8 +310,8 @@ def gp_error_covariance(fast: Any, x1: torch.Tensor, x2: torch.Tensor, task: int
     u1, u2 = scaled(x1), scaled(x2)
     d2 = u1.square().sum(-1)[:, None] + u2.square().sum(-1)[None, :] - 2.0 * u1 @ u2.T
     k12 = (-0.5 * d2.clamp_min(0.0)).exp()
-    k1z = fast._kernel_rows(x1.to(fast.x_shift))[:, task, :]  # (N1, M)
-    k2z = fast._kernel_rows(x2.to(fast.x_shift))[:, task, :]
+    k1z = fast.inducing_kernel_rows(x1)[:, task, :]  # (N1, M)
+    k2z = fast.inducing_kernel_rows(x2)[:, task, :]
     cov = fast.prior_var[task] * k12 + (k1z @ fast.var_matrix[task]) @ k2z.T
     scale = fast.y_std[task] ** 2 * fast.variance_scale[task]
     return (cov * scale).to(torch.float64)
@@ -337,6 +337,7 @@ def isolate_payload(
     trajectory_id: int | None = None,
     edge_s: float = 1.0,
     bandwidth: int | None = None,
+    predicted: tuple[torch.Tensor, torch.Tensor] | None = None,
 ) -> EffortIsolation:
     """Mass and first moment of the payload of one trajectory of an effort recording, from
     the measured efforts less the model's prediction of the robot alone (module doc).
@@ -359,15 +360,26 @@ def isolate_payload(
         trajectory_id: which trajectory; default the longest.
         edge_s: seconds left out at each end after filtering.
         bandwidth: Newey–West lags; default from the data (:func:`andrews_bandwidth`).
+        predicted: the model's ``mean, var``, each ``(N, 6)`` [N m], [N m]^2, at every row
+            of ``data`` (in its order), where already computed (a replay's stream:
+            :mod:`torch_payload.usecases.replay`); the isolated torques are then the
+            measured efforts less this mean. Default: ``model.predict`` of the rows. Part
+            (c)'s correlation still comes from ``model``'s posterior.
 
     Returns:
         :class:`EffortIsolation`.
 
     Raises:
-        ValueError: a column missing, a trajectory not there, too short, or a ``gain_std``
-            that is not a finite relative std >= 0 (each names the input).
+        ValueError: a column missing, a trajectory not there, too short, a ``gain_std``
+            that is not a finite relative std >= 0, or ``predicted`` of another shape than
+            the rows' (each names the input).
     """
     frame = _frame_of(data)
+    if predicted is not None:
+        shapes = [tuple(torch.as_tensor(p).shape) for p in predicted]
+        if len(shapes) != 2 or any(sh != (len(frame), 6) for sh in shapes):
+            raise ValueError(f"predicted: expected (mean, var) of shape ({len(frame)}, 6) "
+                             f"each (the rows of data), got {shapes}")
     cols = _inputs(model)
     need = ["trajectory_id", "t", *Q_COLUMNS, *QD_COLUMNS, *QDD_COLUMNS,
             *(f"effort_{j}" for j in range(1, 7)), *cols]
@@ -404,7 +416,11 @@ def isolate_payload(
     effort = col([f"effort_{j}" for j in range(1, 7)])
     xin = col(cols)
     with torch.no_grad():
-        mean, var_all = model.predict(xin)
+        if predicted is None:
+            mean, var_all = model.predict(xin)
+        else:
+            rows = np.flatnonzero(tid == trajectory_id)
+            mean, var_all = (torch.as_tensor(p)[rows] for p in predicted)
         Y = chain.payload_regressor(q, qd, qdd)[..., :4].to(torch.float64)  # (N, 6, 4)
     mean, var_all = mean.to(torch.float64), var_all.to(torch.float64)
     Yf = lowpass(Y, rate, cutoff_hz, axis=0)

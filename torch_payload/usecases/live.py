@@ -53,7 +53,6 @@ from __future__ import annotations
 import dataclasses
 import gc
 import json
-import tempfile
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -349,9 +348,9 @@ def deployed_predictor(effort_gp: Any, wrench_gp: Any, *, rank: int = DEFAULT_RA
     """The serial predictor as one deployable file would run it: the TorchScript module of
     :func:`torch_payload.models.export.export_serial` (the mean the fast path's, float64;
     the variance the bounded rank-``rank`` float32 factor, never below the exact one, which
-    the export checks on probe rows; a physics prior traced into the graph), written to a
-    temporary folder, loaded (:func:`~torch_payload.models.export.load_predictor`) and the
-    file removed.
+    the export checks on probe rows; a physics prior traced into the graph), built in
+    memory (:func:`~torch_payload.models.export.deploy_serial`: the same module and record
+    the file holds, nothing written to disk).
 
     Args:
         effort_gp, wrench_gp: the two fitted :class:`~torch_payload.models.GPPredictor`
@@ -363,13 +362,10 @@ def deployed_predictor(effort_gp: Any, wrench_gp: Any, *, rank: int = DEFAULT_RA
         a :class:`~torch_payload.models.export.DeployedPredictor` over the 30
         :data:`~torch_payload.datasets.SENSOR_COLUMNS`.
     """
-    from torch_payload.models.export import export_serial, load_predictor
+    from torch_payload.models.export import deploy_serial
 
     m = min(int(effort_gp.svgp.num_inducing), int(wrench_gp.svgp.num_inducing))
-    with tempfile.TemporaryDirectory(prefix="torch_payload_live_") as folder:
-        path = export_serial(SerialPredictor(effort_gp, wrench_gp), Path(folder) / "p.pt",
-                             rank=min(rank, m))
-        return load_predictor(path)
+    return deploy_serial(SerialPredictor(effort_gp, wrench_gp), rank=min(rank, m))
 
 
 class _FastPrior:

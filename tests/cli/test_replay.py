@@ -122,3 +122,13 @@ def test_refusals_are_one_line_with_status_2(files: dict[str, Path], tmp_path: P
     if case != "out_is_file":
         assert not out.exists() or not list(out.iterdir())
     assert {p: p.stat().st_mtime_ns for p in files.values()} == before  # inputs untouched
+
+
+def test_the_command_lines_default_rank_is_the_exports() -> None:
+    """``--rank``'s default is written out in the command line (so that ``--help`` does
+    not import torch); it must be the export's."""
+    from torch_payload.cli._args import DEFAULT_RANK, variance_rank
+    from torch_payload.models.export import DEFAULT_RANK as EXPORT_RANK
+
+    assert DEFAULT_RANK == EXPORT_RANK
+    assert variance_rank("full") is None and variance_rank(" 8 ") == 8

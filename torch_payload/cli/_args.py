@@ -92,6 +92,19 @@ def positive_int(text: str) -> int:
     return int(_number(text, int, "a whole number >= 1", lambda v: v >= 1))
 
 
+#: the deployed predictor's default variance rank per output (= ``torch_payload.models.
+#: export.DEFAULT_RANK``, not imported here so that ``--help`` stays fast; a test checks)
+DEFAULT_RANK = 32
+
+
+def variance_rank(text: str) -> int | None:
+    """An ``argparse`` type: ``--rank``, a whole number >= 1, or ``full`` (the exact
+    variance, None)."""
+    if text.strip().lower() == "full":
+        return None
+    return positive_int(text)
+
+
 def positive_float(text: str) -> float:
     """An ``argparse`` type: a finite number > 0 (rates, cut-offs, durations)."""
     return float(_number(text, float, "a finite number > 0", lambda v: v > 0))

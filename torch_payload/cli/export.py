@@ -17,23 +17,14 @@ import argparse
 from typing import Any
 
 from torch_payload.cli._args import (
+    DEFAULT_RANK,
     CommandError,
     check_input_file,
     check_output_file,
-    positive_int,
+    variance_rank,
 )
 
 __all__ = ["add_parser"]
-
-DEFAULT_RANK = 32  # = torch_payload.models.export.DEFAULT_RANK (not imported: --help fast)
-
-
-def _rank(text: str) -> int | None:
-    """``--rank``: a whole number >= 1, or ``full`` (the exact variance)."""
-    if text.strip().lower() == "full":
-        return None
-    return positive_int(text)
-
 
 def _cmd_export(args: argparse.Namespace) -> int:
     check_input_file(args.effort_ckpt, "--effort-ckpt")
@@ -73,7 +64,7 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--effort-ckpt", required=True, help="EffortGP checkpoint")
     p.add_argument("--wrench-ckpt", required=True, help="WrenchGP checkpoint")
     p.add_argument("--out", required=True, help="the file to write, e.g. predictor.pt")
-    p.add_argument("--rank", type=_rank, default=DEFAULT_RANK,
+    p.add_argument("--rank", type=variance_rank, default=DEFAULT_RANK,
                    help=f"variance rank per output (default {DEFAULT_RANK}; the reported std "
                         "is never below the exact one; the latency and how far above it "
                         "lies per rank: benchmarks/README.md), or 'full' for the exact "

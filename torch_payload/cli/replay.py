@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from torch_payload.cli._args import (
+    DEFAULT_RANK,
     CommandError,
     add_robot_arguments,
     check_input_file,
@@ -28,21 +29,11 @@ from torch_payload.cli._args import (
     check_robot_file,
     non_negative_int,
     positive_float,
-    positive_int,
     relative_std,
+    variance_rank,
 )
 
 __all__ = ["add_parser"]
-
-DEFAULT_RANK = 32  # = torch_payload.models.export.DEFAULT_RANK (not imported: --help fast)
-
-
-def _rank(text: str) -> int | None:
-    """``--rank``: a whole number >= 1, or ``full`` (the exact variance)."""
-    if text.strip().lower() == "full":
-        return None
-    return positive_int(text)
-
 
 def _cmd_replay(args: argparse.Namespace) -> int:
     if args.wrench is not None:
@@ -103,7 +94,7 @@ def add_parser(sub: Any) -> None:
                         "constants, 0 for torques)")
     p.add_argument("--cutoff", type=positive_float, default=10.0,
                    help="low-pass of the isolation [Hz] (default 10)")
-    p.add_argument("--rank", type=_rank, default=DEFAULT_RANK,
+    p.add_argument("--rank", type=variance_rank, default=DEFAULT_RANK,
                    help=f"the deployed variance's rank per output (default {DEFAULT_RANK}; "
                         "never below the exact std), or 'full' (exact)")
     add_robot_arguments(p, robot_help="URDF of the payload regressor for a model without a "

@@ -35,6 +35,37 @@ from torch_payload._native import compile_c
 __all__ = ["native_sosfiltfilt"]
 
 _SOURCE = r"""
+/* the state rows z0, z1 (ns x nc) at rest for the value v of each channel */
+static void start_state(double *restrict z0, double *restrict z1, const double *restrict v,
+                        const double *restrict zi, long ns, long nc)
+{
+    long s, c;
+    for (s = 0; s < ns; s++)
+        for (c = 0; c < nc; c++) {
+            z0[s * nc + c] = zi[2 * s] * v[c];
+            z1[s * nc + c] = zi[2 * s + 1] * v[c];
+        }
+}
+
+/* one sample v (nc channels) through the ns sections, in place (direct form II transposed) */
+static void sections(double *restrict z0, double *restrict z1, double *restrict v,
+                     const double *restrict sos, long ns, long nc)
+{
+    long s, c;
+    for (s = 0; s < ns; s++) {
+        const double b0 = sos[6 * s], b1 = sos[6 * s + 1], b2 = sos[6 * s + 2];
+        const double a1 = sos[6 * s + 4], a2 = sos[6 * s + 5];
+        double *restrict p = z0 + s * nc, *restrict q = z1 + s * nc;
+        for (c = 0; c < nc; c++) {
+            const double xi = v[c];
+            const double yo = b0 * xi + p[c];
+            p[c] = b1 * xi - a1 * yo + q[c];
+            q[c] = b2 * xi - a2 * yo;
+            v[c] = yo;
+        }
+    }
+}
+
 /* y[t * ld + cols[c]] = the zero-phase filter of x[t * ld + cols[c]], t < n, c < nc.
    sos: ns sections (b0 b1 b2 a0 a1 a2, a0 = 1); zi: ns x 2 steady states per unit step;
    work: 2 ns nc + nc + pad nc doubles. Returns 0, or 1 when an output is not finite. */
@@ -44,7 +75,7 @@ int sos_filtfilt(const double *restrict x, double *restrict y, long n, long ld,
 {
     double *restrict z0 = work, *restrict z1 = work + ns * nc;
     double *restrict v = work + 2 * ns * nc, *restrict r = v + nc;
-    long m = n + 2 * pad, t, s, c;
+    long m = n + 2 * pad, t, c;
     double acc = 0.0;
     for (t = 0; t < m; t++) {
         if (t < pad) {            /* odd extension on the left: 2 x[0] - x[pad - t] */
@@ -57,24 +88,8 @@ int sos_filtfilt(const double *restrict x, double *restrict y, long n, long ld,
             const double *a = x + (n - 1) * ld, *b = x + (n - 2 - (t - pad - n)) * ld;
             for (c = 0; c < nc; c++) v[c] = 2.0 * a[cols[c]] - b[cols[c]];
         }
-        if (t == 0)
-            for (s = 0; s < ns; s++)
-                for (c = 0; c < nc; c++) {
-                    z0[s * nc + c] = zi[2 * s] * v[c];
-                    z1[s * nc + c] = zi[2 * s + 1] * v[c];
-                }
-        for (s = 0; s < ns; s++) {
-            const double b0 = sos[6 * s], b1 = sos[6 * s + 1], b2 = sos[6 * s + 2];
-            const double a1 = sos[6 * s + 4], a2 = sos[6 * s + 5];
-            double *restrict p = z0 + s * nc, *restrict q = z1 + s * nc;
-            for (c = 0; c < nc; c++) {
-                const double xi = v[c];
-                const double yo = b0 * xi + p[c];
-                p[c] = b1 * xi - a1 * yo + q[c];
-                q[c] = b2 * xi - a2 * yo;
-                v[c] = yo;
-            }
-        }
+        if (t == 0) start_state(z0, z1, v, zi, ns, nc);
+        sections(z0, z1, v, sos, ns, nc);
         if (t >= pad + n) {
             double *out = r + (t - pad - n) * nc;
             for (c = 0; c < nc; c++) out[c] = v[c];
@@ -92,24 +107,8 @@ int sos_filtfilt(const double *restrict x, double *restrict y, long n, long ld,
             const double *a = y + (t - pad) * ld;
             for (c = 0; c < nc; c++) v[c] = a[cols[c]];
         }
-        if (t == m - 1)
-            for (s = 0; s < ns; s++)
-                for (c = 0; c < nc; c++) {
-                    z0[s * nc + c] = zi[2 * s] * v[c];
-                    z1[s * nc + c] = zi[2 * s + 1] * v[c];
-                }
-        for (s = 0; s < ns; s++) {
-            const double b0 = sos[6 * s], b1 = sos[6 * s + 1], b2 = sos[6 * s + 2];
-            const double a1 = sos[6 * s + 4], a2 = sos[6 * s + 5];
-            double *restrict p = z0 + s * nc, *restrict q = z1 + s * nc;
-            for (c = 0; c < nc; c++) {
-                const double xi = v[c];
-                const double yo = b0 * xi + p[c];
-                p[c] = b1 * xi - a1 * yo + q[c];
-                q[c] = b2 * xi - a2 * yo;
-                v[c] = yo;
-            }
-        }
+        if (t == m - 1) start_state(z0, z1, v, zi, ns, nc);
+        sections(z0, z1, v, sos, ns, nc);
         if (t < pad + n) {
             double *out = y + (t - pad) * ld;
             for (c = 0; c < nc; c++) {

@@ -40,6 +40,10 @@ conjugate recipe's inducing points stay at their k-means places, and at this M t
 more accuracy than its closed-form q(u) saves time (measured: held-out RMSE 1.41 after
 600 small-model steps / 21 s CPU, 1.25 after 1,500 steps with lr 0.1 / 68 s, against GPy
 independent's 1.114 and Adam's 1.053).
+``--recipe natural`` is NGD (``--ngd-lr``) on q(u) and Adam on the rest (learnt inducing
+points), ``GPModule(variational="natural")``; it was not faster here either (measured
+2026-12-17, load 2.4: held-out RMSE 2.34 after 25 steps, 2.11 after 325 steps / 38 s CPU,
+0.11 s a step against Adam's 0.06; stopped there).
 ``--gpy-from results/gp.json`` reuses GPy's results of an earlier run on the same rows
 (checked) instead of refitting GPy; the table marks them "recorded run".
 
@@ -206,6 +210,64 @@ def train_svgp(
     return trace
 
 
+def train_natural(
+    gp: GPPredictor,
+    x: torch.Tensor,
+    y: torch.Tensor,
+    *,
+    steps: int,
+    evaluate: Callable[[GPPredictor], dict[str, Any]],
+    eval_every: int,
+    batch_size: int = BATCH_SIZE,
+    lr: float = LEARNING_RATE,
+    ngd_lr: float = 0.1,
+    seed: int = 0,
+) -> list[dict[str, Any]]:
+    """``GPModule(variational="natural")``'s recipe without Lightning's loop: NGD (step
+    ``ngd_lr``) on q(u) and Adam (``lr``) on the kernel, mean, noise and inducing
+    locations, on the mini-batch ELBO of a natural-gradient ``gp``; otherwise as
+    :func:`train_svgp` (evaluations with the clocks stopped)."""
+    import gpytorch
+
+    xs, ys = gp.standardize(x, y)
+    assert ys is not None
+    svgp = gp.svgp
+    n = xs.shape[0]
+    batch_size = min(batch_size, n)
+    opts: list[torch.optim.Optimizer] = [
+        gpytorch.optim.NGD(svgp.variational_parameters(), num_data=n, lr=ngd_lr),
+        torch.optim.Adam(svgp.hyperparameters(), lr=lr)]
+    g = torch.Generator().manual_seed(seed)
+    order, pos = torch.randperm(n, generator=g), 0
+    trace: list[dict[str, Any]] = []
+    cpu = wall = 0.0
+    gp.train()
+    for step in range(1, steps + 1):
+        c0, w0 = time.process_time(), time.perf_counter()
+        if pos + batch_size > n:
+            order, pos = torch.randperm(n, generator=g), 0
+        idx = order[pos : pos + batch_size]
+        pos += batch_size
+        for opt in opts:
+            opt.zero_grad(set_to_none=True)
+        loss = -svgp.elbo(xs[idx], ys[idx], n)
+        loss.backward()
+        for opt in opts:
+            opt.step()
+        cpu += time.process_time() - c0
+        wall += time.perf_counter() - w0
+        if step % eval_every == 0 or step == steps:
+            svgp.base_strategy._clear_cache()  # q(u) memoised before the last NGD step
+            with torch.no_grad():
+                record = {"step": step, "cpu_s": cpu, "wall_s": wall,
+                          "elbo": -float(loss.detach()), **evaluate(gp)}
+            trace.append(record)
+            print(f"  ours step {step:5d}  cpu {cpu:7.1f} s  held-out RMSE {record['rmse']:.4f}"
+                  f"  R^2 {record['r2']:.4f}", flush=True)
+            gp.train()
+    return trace
+
+
 def train_conjugate(
     gp: GPPredictor,
     x: torch.Tensor,
@@ -362,7 +424,7 @@ def compare_with_gpy(args: argparse.Namespace) -> dict[str, Any]:
           f" test: {len(test)} trajectories, {len(xt)} rows", flush=True)
 
     torch.manual_seed(args.seed)
-    gp = GPPredictor("effort", num_inducing)
+    gp = GPPredictor("effort", num_inducing, natural_gradient=args.recipe == "natural")
     c0 = time.process_time()
     gp.initialize(x, y, seed=args.seed)
     init_cpu = time.process_time() - c0
@@ -384,6 +446,11 @@ def compare_with_gpy(args: argparse.Namespace) -> dict[str, Any]:
         trace = train_svgp(gp, x, y, steps=args.steps, evaluate=evaluate,
                            eval_every=args.eval_every, seed=args.seed)
         how = "Adam, mini-batch ELBO"
+    elif args.recipe == "natural":
+        trace = train_natural(gp, x, y, steps=args.steps, evaluate=evaluate,
+                              eval_every=args.eval_every, ngd_lr=args.ngd_lr, seed=args.seed)
+        how = (f"NGD (step {args.ngd_lr}) on q(u), Adam on the rest, mini-batch ELBO (GPModule "
+               "variational='natural')")
     else:
         trace = train_conjugate(gp, x, y, steps=args.steps, evaluate=evaluate,
                                 eval_every=args.eval_every, hyper_inducing=args.hyper_inducing,
@@ -395,8 +462,9 @@ def compare_with_gpy(args: argparse.Namespace) -> dict[str, Any]:
     ours = {"library": "torch_payload (GPyTorch SVGP)", "model": "6 independent outputs, ARD-RBF"
             f" each, own inducing points and noise; float32; {how}", "recipe": args.recipe,
             "steps": args.steps, "batch_size": BATCH_SIZE,
-            "lr": LEARNING_RATE if args.recipe == "adam" else args.hyper_lr,
-            "hyper_inducing": None if args.recipe == "adam" else args.hyper_inducing,
+            "lr": args.hyper_lr if args.recipe == "conjugate" else LEARNING_RATE,
+            "ngd_lr": args.ngd_lr if args.recipe == "natural" else None,
+            "hyper_inducing": args.hyper_inducing if args.recipe == "conjugate" else None,
             "kmeans_cpu_s": init_cpu, "cpu_s": final["cpu_s"], "wall_s": final["wall_s"],
             "test": metrics_record(regression_metrics(
                 predict_mean(gp.precompute(variance=False), xt), yt), names),
@@ -511,8 +579,10 @@ def markdown(result: dict[str, Any]) -> str:
             "|---|---|---|---|---|---|---|",
         ]
         o = cmp["ours"]
-        what = (f"{o['steps']} Adam steps" if o.get("recipe", "adam") == "adam" else
-                f"conjugate, {o['steps']} small-model steps")
+        recipe = o.get("recipe", "adam")
+        what = {"adam": f"{o['steps']} Adam steps",
+                "natural": f"{o['steps']} NGD + Adam steps"}.get(
+                    recipe, f"conjugate, {o['steps']} small-model steps")
         lines.append(f"| ours: GPyTorch SVGP, {what} | {o['cpu_s']:.1f} |"
                      f" {o['test']['rmse']:.3f} | {o['test']['r2']:.3f} | | | |")
         for key, g in cmp["gpy"].items():
@@ -564,7 +634,9 @@ def main() -> None:
     p.add_argument("--gpy-from", type=Path, default=None,
                    help="take GPy's results from an earlier run's JSON on the same rows"
                    " (GPy's fit is deterministic) instead of rerunning GPy (~20 min CPU)")
-    p.add_argument("--recipe", choices=["conjugate", "adam"], default="adam",
+    p.add_argument("--ngd-lr", type=float, default=0.1,
+                   help="NGD's step of the natural recipe (GPyTorch's example value 0.1)")
+    p.add_argument("--recipe", choices=["conjugate", "adam", "natural"], default="adam",
                    help="our training: Adam on everything (default: measured best at these"
                    " sizes, its inducing points learnt) or the conjugate recipe")
     p.add_argument("--hyper-inducing", type=int, default=HYPER_INDUCING,
@@ -579,7 +651,7 @@ def main() -> None:
     p.add_argument("--data-dir", type=Path, default=REPO / "data")
     args = p.parse_args()
     if args.steps is None:
-        args.steps = 1500 if args.recipe == "adam" else 600
+        args.steps = 600 if args.recipe == "conjugate" else 1500
     torch.set_num_threads(1)
     result: dict[str, Any] = {"plant": "nominal"}
     with threadpool_limits(limits=1):

@@ -10,6 +10,7 @@ re-zeroed).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -246,4 +247,95 @@ def test_offsets_follow_what_the_motion_separates(recordings: dict[str, Dataset]
     full = identify_payload(recordings["box"], calibration=recordings["calibration"])
     assert full.motion is not None and full.motion.rotates
     assert full.motion.offset_inflation < 3.0
-    assert not any("offsets" in n for n in full.notes)
+    # the output says which path it took
+    assert any("offsets estimated from this recording" in n for n in full.notes)
+    assert not any("offsets not estimated" in n for n in full.notes)
+
+
+def _with_damping(ds: Dataset, per_kg: float) -> tuple[Dataset, torch.Tensor]:
+    """The recording with a viscously damped body behind the sensor (every particle of
+    gripper + payload pulled back by ``per_kg`` N s/m per kg of its velocity: a simulator's
+    link damping), and that damping's 10 unknowns (phi's layout, DAMPING_NAMES)."""
+    kin = _sensor_kinematics(default_urdf_path().read_text(), "base", "ft_frame")
+    md = ds.metadata
+    assert md.phi_gripper is not None and md.phi_payload is not None
+    phi = torch.tensor(md.phi_gripper, dtype=torch.float64) + torch.tensor(
+        md.phi_payload, dtype=torch.float64)
+    beta = per_kg * phi  # damping density proportional to mass density
+    f = ds.frame.copy()
+    s = kin(*(torch.tensor(f[c].to_numpy(), dtype=torch.float64)
+              for c in (Q_COLUMNS, QD_COLUMNS, QDD_COLUMNS)))
+    zero = torch.zeros_like(s.v)
+    f[WRENCH_COLUMNS] += (regressor(zero, s.w, s.v, zero) @ beta).numpy()
+    return Dataset(f, md), beta
+
+
+def test_a_damped_body_is_named_and_identified_with_the_payload(
+        recordings: dict[str, Dataset]) -> None:
+    """A misfit that a viscously damped body explains (Gazebo's link damping: the study's
+    recordings) is named, identified beside phi, and the mass is as without it."""
+    box = recordings["box"]
+    damped, beta = _with_damping(box, per_kg=60.0)
+    md = box.metadata
+    assert md.phi_gripper is not None and md.phi_payload is not None
+    mass = float(md.phi_gripper[0] + md.phi_payload[0])
+    clean = identify_payload(box)
+    ident = identify_payload(damped)
+    assert ident.damping is not None
+    assert any(n.startswith("misfit named: a force proportional to the sensor's velocity")
+               for n in ident.notes)
+    # the rigid fit's residual was many times the noise; the damped fit's is the noise's
+    assert max(ident.damping.residual_rms_rigid[:3]) > 10 * max(
+        ident.damping.residual_rms_damped[:3])
+    fq = ident.fit_quality
+    assert fq is not None and not fq.fired, fq.ratio
+    # B within 2 % (the motion's velocities excite it well; noise sets the rest)
+    assert ident.damping.values[0] == pytest.approx(float(beta[0]), rel=0.02)
+    m = float(ident.parameters.mass)
+    assert abs(m - mass) / float(ident.result.std[0]) < 3.0
+    # the mass as close as without the damping: within 3 std of the clean estimate's std
+    assert abs(m - float(clean.parameters.mass)) < 3.0 * float(clean.result.std[0]) + abs(
+        float(clean.parameters.mass) - mass)
+    d = json.loads(json.dumps(ident.to_dict()))
+    assert d["damping"]["names"][0] == "damping_B" and len(d["damping"]["values"]) == 10
+    assert identify_payload(box).damping is None  # nothing to explain: not tried
+
+
+def test_a_misfit_the_damping_does_not_explain_is_left_to_the_verdict(
+        recordings: dict[str, Dataset]) -> None:
+    """The 0.3 Hz swing is not a damped body: no damping is adopted, the std is scaled."""
+    ident = identify_payload(_with_artefact(recordings["box"]))
+    assert ident.damping is None
+    assert ident.fit_quality is not None and ident.fit_quality.fired
+
+
+def test_an_imported_recording_carries_the_local_gravity_in_its_std(
+        recordings: dict[str, Dataset]) -> None:
+    """A static recording made under another gravity (9.78 m/s^2, the equator's): its mass
+    is 0.3 % low, which the std of an imported recording covers (the local gravity's spread)
+    and the std of the library's own simulation (its gravity is the model's) does not need."""
+    cal = recordings["calibration"]
+    still = _static(recordings["box"], cal)
+    low = still.frame.copy()
+    md = dataclasses.replace(still.metadata, kind="imported")
+    assert md.phi_gripper is not None and md.phi_payload is not None
+    kin = _sensor_kinematics(default_urdf_path().read_text(), "base", "ft_frame")
+    q = torch.tensor(low[Q_COLUMNS].to_numpy(), dtype=torch.float64)  # the first pose
+    s = kin(q, torch.zeros_like(q), torch.zeros_like(q))
+    zero = torch.zeros_like(s.g)
+    weight = regressor(zero, zero, zero, s.g * 9.78 / 9.81) @ (  # a lower gravity's weights
+        torch.tensor(md.phi_gripper, dtype=torch.float64)
+        + torch.tensor(md.phi_payload, dtype=torch.float64))
+    noise = np.random.default_rng(5).normal(0.0, 1.0, (len(low), 6)) * np.array(
+        [0.1] * 3 + [0.005] * 3)
+    low[WRENCH_COLUMNS] = weight.numpy() + noise  # a zeroed sensor, FT 300 noise
+    imported = Dataset(low, md)
+    ident = identify_payload(imported, offsets=False)
+    sim = identify_payload(Dataset(low, still.metadata), offsets=False)
+    total = float((torch.tensor(md.phi_gripper) + torch.tensor(md.phi_payload))[0])
+    m = float(ident.parameters.mass)
+    assert m == pytest.approx(total * 9.78 / 9.81, rel=2e-3)
+    assert abs(m - total) / float(ident.result.std[0]) < 3.0
+    assert float(ident.result.std[0]) > 5 * float(sim.result.std[0])
+    assert any("local gravity" in n for n in ident.notes)
+    assert not any("local gravity" in n for n in sim.notes)

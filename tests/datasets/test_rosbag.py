@@ -391,3 +391,49 @@ def test_csv_messages_print_plain_numbers(tmp_path: Path) -> None:
         build_dataset(joints, wrench, robot=URDF,
                       options=ImportOptions(wrench_time_offset_s=100.0))
     assert "np.float64" not in str(info.value)
+
+
+def write_receive_time_csv(root: Path) -> tuple[Path, Path]:
+    """The recording exported as the published study's CSVs are: one ``Time`` column, the
+    bag's receive time [s] (not the header stamp), long-form joint states."""
+    rows = [(repr(when / 1e9), name, pos[k], vel[k] if len(vel) else np.nan,
+             eff[k] if len(eff) else np.nan)
+            for when, _, names, pos, vel, eff in REC["joints"] for k, name in enumerate(names)]
+    js = root / "rx_jointstates.csv"
+    pd.DataFrame(rows, columns=["Time", "Joint Name", "Position", "Velocity", "Effort"]
+                 ).to_csv(js, index=False)
+    wp = root / "rx_wrench.csv"
+    pd.DataFrame([(repr(when / 1e9), *w) for when, _, w in REC["wrench"]],
+                 columns=["Time", "Force X", "Force Y", "Force Z", "Torque X", "Torque Y",
+                          "Torque Z"]).to_csv(wp, index=False)
+    return js, wp
+
+
+def test_bag_receive_times_give_a_receive_time_export(tmp_path: Path) -> None:
+    """A CSV export timed by the bag's receive times (the study's) is the bag read with
+    ``time_source="receive"`` (``--bag-time receive``) to the bit; by header stamps (0.25-0.7
+    ms earlier here) it is not."""
+    bag = write_bag(tmp_path / "rx.bag", ros=1)
+    js, wp = write_receive_time_csv(tmp_path)
+    csv = build_dataset(read_ros_joint_states_csv(js), read_wrench_csv(wp), robot=URDF,
+                        options=OPTS, source_format="ros").dataset.frame
+    joints, wrench = read_rosbag(bag, time_source="receive")
+    rx = build_dataset(joints, wrench, robot=URDF, options=OPTS, source_format="rosbag")
+    pd.testing.assert_frame_equal(rx.dataset.frame, csv, check_exact=True)
+    assert any("receive times" in n for n in rx.dataset.metadata.extra["notes"])
+    joints, wrench = read_rosbag(bag)
+    stamped = build_dataset(joints, wrench, robot=URDF, options=OPTS,
+                            source_format="rosbag").dataset.frame
+    assert not stamped.equals(csv)
+    with pytest.raises(DatasetError, match="--bag-time"):
+        read_rosbag(bag, time_source="clock")
+
+
+def test_cli_bag_time_is_for_bags_only(tmp_path: Path,
+                                       capsys: pytest.CaptureFixture[str]) -> None:
+    js, wp = write_csv(tmp_path)
+    out = str(tmp_path / "o.parquet")
+    err = _refused(["import", "--format", "ros", "--input", str(js), "--wrench", str(wp),
+                    "--bag-time", "receive", "--out", out], capsys)
+    assert "--bag-time" in err and "ROS bags only" in err
+    assert not Path(out).exists()

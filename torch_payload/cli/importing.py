@@ -103,6 +103,10 @@ def add_import_parser(subparsers: Any) -> None:
     p.add_argument("--wrench-topic", default=None,
                    help="rosbag: the geometry_msgs/WrenchStamped topic (default: the only "
                         "one)")
+    p.add_argument("--bag-time", choices=("header", "receive"), default=None,
+                   help="rosbag: time each message by its header stamp (default) or by the "
+                        "bag's receive time (what a CSV export with one Time column "
+                        "carries: use it to get the export's dataset from the bag)")
     p.add_argument("--wrench", default=None,
                    help="a separate wrench CSV (time + force x/y/z + torque x/y/z); "
                         "required for ros unless --no-wrench")
@@ -173,9 +177,12 @@ def run_import(args: argparse.Namespace) -> int:
         wrench = None
         if args.format != "rosbag":
             for flag, value in (("--joint-states-topic", args.joint_states_topic),
-                                ("--wrench-topic", args.wrench_topic)):
+                                ("--wrench-topic", args.wrench_topic),
+                                ("--bag-time", args.bag_time)):
                 if value is not None:
-                    raise DatasetError(f"{flag}: topics are read from ROS bags only "
+                    what = "the bag's clock applies to" if flag == "--bag-time" else \
+                        "topics are read from"
+                    raise DatasetError(f"{flag}: {what} ROS bags only "
                                        f"(--format rosbag); drop {flag} for --format "
                                        f"{args.format}")
         elif args.wrench is not None and args.wrench_topic is not None:
@@ -203,7 +210,8 @@ def run_import(args: argparse.Namespace) -> int:
             joints, wrench = imp.read_rosbag(
                 args.input, joint_states_topic=args.joint_states_topic,
                 wrench_topic=args.wrench_topic,
-                need_wrench=not (args.no_wrench or args.wrench is not None))
+                need_wrench=not (args.no_wrench or args.wrench is not None),
+                time_source=args.bag_time or "header")
         else:
             if args.columns is None:
                 raise DatasetError("--columns: the wide format needs a column mapping "

@@ -69,6 +69,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from torch_payload.constants import GRAVITY
 from torch_payload.datasets import (
     EFFORT_COLUMNS,
     Q_COLUMNS,
@@ -112,7 +113,7 @@ from torch_payload.usecases._inputs import (
 #: what the F/T route calls for the sensor frame's motion of a recording
 _Kinematics = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], SensorState]
 
-__all__ = ["Identified", "correlation_lags", "identify_payload", "parameter_errors",
+__all__ = ["Damping", "Identified", "correlation_lags", "identify_payload", "parameter_errors",
            "preprocess"]
 
 SOURCES = ("wrench", "effort")
@@ -229,6 +230,9 @@ class Identified:
     #: a (nearly) static recording: only the mass and the centre of mass across gravity
     #: are identified (the other entries' std are NaN)
     static: bool = False
+    #: wrench route: the viscously damped body that explained a misfit, identified with
+    #: the body (:class:`Damping`); ``None`` where rigid-body physics sufficed or it did not
+    damping: Damping | None = None
 
     @property
     def parameters(self) -> InertialParameters:
@@ -269,6 +273,7 @@ class Identified:
             out["fit_quality"] = self.fit_quality.to_dict()
         if self.motion is not None:
             out["motion"] = self.motion.to_dict()
+        out["damping"] = None if self.damping is None else self.damping.to_dict()
         out["static"] = self.static
         if self.static:
             out["identified"] = self.static_summary()
@@ -413,6 +418,7 @@ def identify_payload(
         raise ValueError(f"--gain-std: expected a relative std >= 0, got {gain_std}")
     calibrated: dict[str, Any] = {}
     fit_quality: FitQuality | None = None
+    damping: Damping | None = None
     motion: Motion | None = None
     static = False
     body = "payload" if cal is not None else "effective"
@@ -436,7 +442,22 @@ def identify_payload(
                                              offsets, lags, notes)
         seen = res.parameters.phi + (0 if gripper is None else gripper.parameters.phi)
         fit_quality = _fit_quality(ds, kin, sig, seen, res.residual_rms, cutoff_hz)
+        if fit_quality.fired and sig_cal is None and not static:
+            # rigid-body physics does not explain it: is it a damped body (a simulator's
+            # link damping)? Then that is identified with the payload, and the verdict reads
+            # what is left
+            tried = _try_damping(ds, kin, sig, Y, w, fit_quality, method, offsets, lags,
+                                 cutoff_hz)
+            if tried is not None:
+                res, fit_quality, damping = tried
+                notes.append(damping.note())
         res = _scaled(res, fit_quality.scale)
+        if ds.metadata.kind == "imported":
+            res = _with_gravity_uncertainty(res)
+            notes.append(f"the std includes {100 * GRAVITY_REL_STD:.2g} % of the mass and "
+                         f"first moment for the local gravity, which the model takes as "
+                         f"{GRAVITY:g} m/s^2 (sea level: 9.780 at the equator to 9.832 at "
+                         "the poles; Gazebo's default world 9.8)")
     else:
         assert sig_cal is not None
         dyn = _robot_dynamics(text, base_frame, sensor_frame)
@@ -521,7 +542,8 @@ def identify_payload(
     return Identified(result=res, source=source, method=method, body=body,
                       truth=_truth(ds, body), solve_time_s=solve, gripper=gripper, notes=notes,
                       filtering=filtering, cutoff_hz=cutoff_hz, calibrated=calibrated,
-                      fit_quality=fit_quality, motion=motion, static=static)
+                      fit_quality=fit_quality, motion=motion, static=static,
+                      damping=damping)
 
 
 @lru_cache(maxsize=4)
@@ -819,6 +841,132 @@ def _fit_quality(ds: Dataset, kin: _Kinematics, sig: Signals, phi_seen: torch.Te
     return FitQuality(residual_rms=tuple(residual_rms.tolist()), expected=tuple(expected.tolist()),
                       sensor_std=tuple(std.tolist()), noise_source=src, chi2_reduced=chi2,
                       fired=fired, scale=scale)
+
+
+# --- a misfit that a viscously damped body explains (simulators' link damping, drag)
+
+#: The unknowns of a viscously damped body behind the sensor, in phi's layout: every
+#: particle of it feels a force proportional to its velocity, ``-beta v(r)``. Summed over
+#: the body (``B = int beta dm``, ``B r_B = int beta r dm``, ``D = int beta [r]^T [r] dm``
+#: about the MF origin), the sensor carries in addition to the inertial wrench
+#:
+#: .. math:: f_d = B v + \omega \times (B r_B), \qquad
+#:           \tau_d = D \omega + (B r_B) \times v
+#:
+#: (``v``, ``omega``: the MF origin's linear and the MF's angular velocity, MF axes): the
+#: Newton–Euler regressor with (w, al, a, g) = (0, omega, v, 0), linear in these 10
+#: unknowns. Gazebo's link velocity damping is this (on the study's Gazebo recordings it
+#: is the 13-15 N rms during motion; ``benchmarks/study_recordings.py``), and so is a slow
+#: body's drag in a fluid.
+DAMPING_NAMES: tuple[str, ...] = ("damping_B", "damping_Brx", "damping_Bry", "damping_Brz",
+                                  "damping_Dxx", "damping_Dxy", "damping_Dxz", "damping_Dyy",
+                                  "damping_Dyz", "damping_Dzz")
+#: The damped body is adopted where the rigid-body fit's verdict fired and the damped fit
+#: leaves at most this share of its reduced chi-square: it then explains most of the misfit
+#: (3/4 or more), not the few per cent that any ten extra columns take from a residual
+#: they do not describe.
+DAMPING_MAX_CHI2_SHARE: float = 0.25
+
+
+#: Relative std of the gravity magnitude that an imported recording was made under, which
+#: the model takes as :data:`~torch_payload.constants.GRAVITY` (9.81 m/s^2): sea-level
+#: normal gravity runs from 9.780 m/s^2 at the equator to 9.832 m/s^2 at the poles (the
+#: WGS 84 gravity formula), and a simulator uses its own (Gazebo's default world 9.8,
+#: MuJoCo's 9.81); that span as a uniform spread, (9.832 - 9.780) / sqrt(12) = 0.015 m/s^2,
+#: is 0.15 %. The mass and the first moment seen through the weight scale with 1 / g, so
+#: they carry it; a simulated recording of this library uses GRAVITY itself and carries
+#: none.
+GRAVITY_REL_STD: float = (9.832 - 9.780) / math.sqrt(12.0) / 9.81
+
+
+def _with_gravity_uncertainty(res: IdentificationResult) -> IdentificationResult:
+    """``res`` with the local gravity's uncertainty (:data:`GRAVITY_REL_STD`) in the
+    covariance of the mass and the first moment: ``cov[:4, :4] += s^2 phi[:4] phi[:4]^T``
+    (an error ``dg`` in g scales the weight's wrench, and what it identifies, by
+    ``1 + dg / g``)."""
+    x = res.parameters.phi[:4]
+    cov = res.covariance.clone()
+    cov[:4, :4] += GRAVITY_REL_STD**2 * torch.outer(x, x)
+    std = cov.diagonal().clamp_min(0).sqrt()
+    nan = torch.isnan(res.std)
+    std[nan] = math.nan  # what a static recording does not identify stays unidentified
+    return dataclasses.replace(res, covariance=cov, std=std)
+
+
+def _damping_regressor(kin: _Kinematics, sig: Signals) -> torch.Tensor:
+    """``(N, 6, 10)``: the damped body's wrench per unknown (:data:`DAMPING_NAMES`), filtered
+    as the fit's rows."""
+    s = kin(sig.q, sig.qd, sig.qdd)
+    zero = torch.zeros_like(s.v)
+    return sig.filter_rows(regressor(zero, s.w, s.v, zero))
+
+
+@dataclass(frozen=True)
+class Damping:
+    """The viscously damped body that explained a misfit (:data:`DAMPING_NAMES`): its
+    unknowns, their std, and the residual rms per axis [N, N m] without and with it."""
+
+    values: tuple[float, ...]
+    std: tuple[float, ...]
+    residual_rms_rigid: tuple[float, ...]
+    residual_rms_damped: tuple[float, ...]
+    chi2_rigid: float
+    chi2_damped: float
+
+    def note(self) -> str:
+        b = self.values[0]
+        r = [v / b for v in self.values[1:4]] if b != 0 else [math.nan] * 3
+        before = ", ".join(f"{a} {v:.3g}" for a, v in zip(WRENCH_AXES, self.residual_rms_rigid,
+                                                          strict=True))
+        after = ", ".join(f"{a} {v:.3g}" for a, v in zip(WRENCH_AXES, self.residual_rms_damped,
+                                                         strict=True))
+        return (f"misfit named: a force proportional to the sensor's velocity moves the wrench "
+                f"(viscous damping of the body behind the sensor, B = {b:.4g} N s/m centred "
+                f"at [{1e3 * r[0]:.1f}, {1e3 * r[1]:.1f}, {1e3 * r[2]:.1f}] mm, as a "
+                f"simulator's link damping gives, e.g. Gazebo's): it was the rigid-body "
+                f"residual of [{before}] [N, N m], and is identified with the payload, which "
+                f"leaves [{after}] (reduced chi-square {self.chi2_rigid:.3g} -> "
+                f"{self.chi2_damped:.3g})")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"model": "viscously damped body behind the sensor",
+                "names": list(DAMPING_NAMES), "values": list(self.values),
+                "std": list(self.std), "residual_rms_rigid": list(self.residual_rms_rigid),
+                "residual_rms_damped": list(self.residual_rms_damped),
+                "chi2_reduced_rigid": self.chi2_rigid,
+                "chi2_reduced_damped": self.chi2_damped}
+
+
+def _try_damping(ds: Dataset, kin: _Kinematics, sig: Signals, Y: torch.Tensor,
+                 w: torch.Tensor, rigid: FitQuality, method: str, offsets: bool, lags: int,
+                 cutoff_hz: float | None
+                 ) -> tuple[IdentificationResult, FitQuality, Damping] | None:
+    """The recording's fit with the damped body's unknowns beside phi (and the offsets),
+    where it explains the misfit (:data:`DAMPING_MAX_CHI2_SHARE`); else ``None``."""
+    Yd = torch.cat((Y, _damping_regressor(kin, sig)), -1)
+    try:
+        res = identify(Yd, w, method=method, offsets=offsets,  # type: ignore[arg-type]
+                       extra_names=DAMPING_NAMES, correlation_lags=lags)
+    except IdentificationError:
+        return None
+    fq = _fit_quality(ds, kin, sig, res.parameters.phi, res.residual_rms, cutoff_hz)
+    if not fq.chi2_reduced <= DAMPING_MAX_CHI2_SHARE * rigid.chi2_reduced:
+        return None
+    assert res.extra is not None
+    n = len(DAMPING_NAMES)
+    damping = Damping(values=tuple(res.extra[:n].tolist()),
+                      std=tuple(res.std[10:10 + n].tolist()),
+                      residual_rms_rigid=rigid.residual_rms, residual_rms_damped=fq.residual_rms,
+                      chi2_rigid=rigid.chi2_reduced, chi2_damped=fq.chi2_reduced)
+    # the offsets stay the result's extras as a rigid fit reports them
+    keep = [k for k in range(len(res.extra_names)) if k >= n]
+    extra = res.extra[n:] if keep else None
+    idx = list(range(10)) + [10 + k for k in keep]
+    cov = res.covariance[idx][:, idx]
+    res = dataclasses.replace(res, extra=extra,
+                              extra_names=tuple(res.extra_names[k] for k in keep),
+                              covariance=cov, std=res.std[idx])
+    return res, fq, damping
 
 
 #: The coefficients of the fourth difference: it removes a polynomial of degree 3, so a
@@ -1187,6 +1335,15 @@ def _wrench_solve(Y: torch.Tensor, w: torch.Tensor, Yc: torch.Tensor | None,
                                     changed)
         _note_offset_change(changed, notes)
         return res, grip, False
+    if not offsets:
+        notes.append("F/T offsets not estimated (offsets=False, --no-offsets): the sensor is "
+                     "taken as zeroed with nothing attached")
+    elif motion.rotates:
+        notes.append(f"F/T offsets estimated from this recording: the motion separates them "
+                     f"from the weight (the sensor turned {motion.tilt_deg:.1f} deg against "
+                     f"gravity; freeing them inflates the std of m and m c "
+                     f"{motion.offset_inflation:.2g}x, at most {OFFSET_MAX_INFLATION:g}x "
+                     "counts as separated)")
     if Yc is None or wc is None:
         res = identify(Y, w, method=method, offsets=offsets,  # type: ignore[arg-type]
                        correlation_lags=lags)

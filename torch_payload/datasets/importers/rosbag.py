@@ -6,7 +6,9 @@ imported when a bag is read, not with :mod:`torch_payload.datasets`).
 The joint states (``sensor_msgs/JointState``) and the wrench
 (``geometry_msgs/WrenchStamped``) are found by message type, or named by topic. Each
 message is timed by its header stamp (``sec + 1e-9 nanosec``, as the ``ros`` format reads
-``header.stamp.sec`` / ``header.stamp.nanosec`` columns), and the joint states go through
+``header.stamp.sec`` / ``header.stamp.nanosec`` columns), or with ``time_source="receive"``
+by the bag's receive time (the time ``rosbag record`` wrote it: what CSV exports with one
+``Time`` column, such as the published study's, carry), and the joint states go through
 the same long-form reading as the CSV export (:func:`~torch_payload.datasets.importers.ros.
 read_ros_joint_states_csv`): a bag and the CSV export of the same recording give the same
 streams, and so the same dataset, to the sample. Messages name the bag, the topic and the
@@ -33,7 +35,7 @@ from torch_payload.datasets.importers._core import (
 )
 from torch_payload.datasets.importers.ros import _long_form_stream
 
-__all__ = ["JOINT_STATE_TYPE", "WRENCH_TYPE", "read_rosbag"]
+__all__ = ["JOINT_STATE_TYPE", "TIME_SOURCES", "WRENCH_TYPE", "read_rosbag"]
 
 #: The message types looked for (ROS 2 spelling; ROS 1's ``sensor_msgs/JointState`` is the
 #: same type: :mod:`rosbags` names both ``pkg/msg/Name``).
@@ -45,6 +47,9 @@ _JOINT_STATES_TOPIC: Final = "/joint_states"
 _WRENCH_FIELDS: Final = ("wrench.force.x", "wrench.force.y", "wrench.force.z",
                          "wrench.torque.x", "wrench.torque.y", "wrench.torque.z")
 _INSTALL: Final = "pip install torch_payload[ros]"
+#: How messages are timed: ``header`` (the publisher's stamp: when the sample was taken)
+#: or ``receive`` (when the bag recorder received it: a CSV export's ``Time``).
+TIME_SOURCES: Final = ("header", "receive")
 
 
 def _msgtype(name: str) -> str:
@@ -113,9 +118,15 @@ def _stamp(header: Any) -> float:
     return float(np.float64(stamp.sec) + 1e-9 * np.float64(stamp.nanosec))
 
 
-def _times(stamps: list[float], received: list[int], source: str, notes: list[str]
-           ) -> _Array:
-    """Header stamps [s], or the bag's receive times where no message was stamped."""
+def _times(stamps: list[float], received: list[int], source: str, notes: list[str],
+           time_source: str = "header") -> _Array:
+    """Header stamps [s], or the bag's receive times where no message was stamped (or
+    ``time_source="receive"``: as a CSV export of the bag's receive times reads them, the
+    nanoseconds over 1e9)."""
+    if time_source == "receive":
+        # ns / 1e9 is correctly rounded (both exact in float64): the double that a CSV's
+        # decimal "127.562" parses to, where ns * 1e-9 may be an ulp off
+        return np.asarray(received, dtype=np.float64) / 1e9
     t = np.asarray(stamps, dtype=np.float64)
     if len(t) and not t.any():
         notes.append(f"{source}: every header stamp is zero; timed by the bag's receive"
@@ -137,8 +148,8 @@ def _array(values: Sequence[float] | npt.NDArray[Any], n: int, field: str, index
     return a
 
 
-def _joint_stream(messages: Iterable[tuple[int, Any]], source: str, notes: list[str]
-                  ) -> JointStream:
+def _joint_stream(messages: Iterable[tuple[int, Any]], source: str, notes: list[str],
+                  time_source: str = "header") -> JointStream:
     """Long-form rows (one per joint per message) of JointState messages."""
     stamps: list[float] = []
     received: list[int] = []
@@ -173,7 +184,7 @@ def _joint_stream(messages: Iterable[tuple[int, Any]], source: str, notes: list[
     if not rows:
         raise DatasetError(f"joint states {source!r}: no messages with joint positions;"
                            f" refused: record the robot's joint states")
-    t = _times(stamps, received, source, notes)
+    t = _times(stamps, received, source, notes, time_source)
     values = np.asarray(rows, dtype=np.float64)
     keep = [0] + ([1] if has_vel else []) + ([2] if has_eff else [])
     return _long_form_stream(
@@ -183,8 +194,8 @@ def _joint_stream(messages: Iterable[tuple[int, Any]], source: str, notes: list[
         record="message", notes=notes)
 
 
-def _wrench_stream(messages: Iterable[tuple[int, Any]], source: str, notes: list[str]
-                   ) -> WrenchStream:
+def _wrench_stream(messages: Iterable[tuple[int, Any]], source: str, notes: list[str],
+                   time_source: str = "header") -> WrenchStream:
     what = "wrench stream"
     stamps: list[float] = []
     received: list[int] = []
@@ -197,7 +208,7 @@ def _wrench_stream(messages: Iterable[tuple[int, Any]], source: str, notes: list
     if not values:
         raise DatasetError(f"{what} {source!r}: the topic has no messages; refused: record the"
                            f" F/T sensor, or --no-wrench for an efforts-only recording")
-    t = _times(stamps, received, source, notes)
+    t = _times(stamps, received, source, notes, time_source)
     w = np.asarray(values, dtype=np.float64)
     lines = np.arange(1, len(t) + 1, dtype=np.int64)
     if not np.isfinite(w).all():
@@ -216,6 +227,7 @@ def read_rosbag(
     joint_states_topic: str | None = None,
     wrench_topic: str | None = None,
     need_wrench: bool = True,
+    time_source: str = "header",
 ) -> tuple[JointStream, WrenchStream | None]:
     """Read the joint states and the wrench of a ROS 1 or ROS 2 bag.
 
@@ -230,6 +242,9 @@ def read_rosbag(
             the only topic of that type.
         need_wrench: refuse a bag without a wrench topic (``False``: return ``None`` for
             it, when the wrench comes from elsewhere or is not recorded).
+        time_source: ``"header"`` (default: each message's header stamp, when the sample
+            was taken) or ``"receive"`` (the bag's receive time, what a CSV export with one
+            ``Time`` column carries: then the bag gives the export's dataset to the sample).
 
     Returns:
         The joint stream (every joint of the messages, arm and gripper: ``build_dataset``
@@ -248,6 +263,9 @@ def read_rosbag(
         raise DatasetError(f"--format rosbag: reading ROS bags needs the rosbags package,"
                            f" which is not installed; refused: {_INSTALL}") from None
 
+    if time_source not in TIME_SOURCES:
+        raise DatasetError(f"--bag-time: expected one of {', '.join(TIME_SOURCES)}, got"
+                           f" {time_source!r}")
     given = Path(path)
     open_at, is2, opened_note = _open_path(given)
     notes: list[str] = [] if opened_note is None else [opened_note]
@@ -280,9 +298,13 @@ def read_rosbag(
                         for con, when, raw in reader.messages(connections=conns)]
 
             # the wrench first: its notes join the joint stream's, which the metadata keeps
+            if time_source == "receive":
+                notes.append("messages timed by the bag's receive times (--bag-time"
+                             " receive), not their header stamps")
             wrench = (None if w_topic is None
-                      else _wrench_stream(read(w_topic), f"{source}:{w_topic}", notes))
-            joints = _joint_stream(read(js_topic), f"{source}:{js_topic}", notes)
+                      else _wrench_stream(read(w_topic), f"{source}:{w_topic}", notes,
+                                          time_source))
+            joints = _joint_stream(read(js_topic), f"{source}:{js_topic}", notes, time_source)
     except (AnyReaderError, OSError, EOFError) as exc:  # a damaged or foreign file
         text = " ".join(str(exc).split()) or type(exc).__name__
         raise DatasetError(f"rosbag {source!r}: not a readable ROS bag ({text}); refused:"

@@ -140,6 +140,13 @@ def test_the_verdict_fires_on_a_low_frequency_artefact(recordings: dict[str, Dat
     d = ident.to_dict()
     assert d["fit_quality"]["verdict_fired"] is True
     assert d["fit_quality"]["std_scale"] == pytest.approx(fq.scale)
+    # the warnings judge significance by the std the table shows (the scaled one)
+    phi, std = ident.result.parameters.phi, ident.result.std
+    for j, name in ((0, "m"), (4, "Jxx"), (7, "Jyy"), (9, "Jzz")):
+        weak = abs(float(phi[j])) < 3.0 * float(std[j])
+        said = any(w.startswith(f"{name} is not significantly identified")
+                   for w in ident.result.warnings)
+        assert weak == said, (name, float(phi[j]), float(std[j]), ident.result.warnings)
 
 
 def test_a_static_recording_is_named_and_reduced(recordings: dict[str, Dataset]) -> None:

@@ -89,6 +89,7 @@ from torch_payload.kinematics import (
 from torch_payload.rigid_body import PHI_NAMES, InertialParameters, regressor
 from torch_payload.rigid_body.identification import (
     OFFSET_NAMES,
+    Z_WARN,
     IdentificationError,
     IdentificationResult,
     identify,
@@ -1064,10 +1065,34 @@ def _effort_fit_quality(ds: Dataset, dyn: RobotDynamics, sigs: Sequence[Signals]
 
 
 def _scaled(res: IdentificationResult, scale: float) -> IdentificationResult:
+    """``res`` with its covariance scaled by ``scale^2`` (the misfit), and the solver's
+    "not significantly identified" warnings read again against the scaled std (else they
+    would judge the mass by the std before the misfit, which the table does not show)."""
     if scale == 1.0:
         return res
     cov = res.covariance * scale**2
-    return dataclasses.replace(res, covariance=cov, std=cov.diagonal().clamp_min(0).sqrt())
+    std = cov.diagonal().clamp_min(0).sqrt()
+    return dataclasses.replace(res, covariance=cov, std=std,
+                               warnings=_significance_warnings(res, std))
+
+
+#: the solver's wording (:func:`~torch_payload.rigid_body.identification.diagnostics.
+#: _diagnose`) of a parameter that a real body never has at zero but the std cannot tell
+_NOT_SIGNIFICANT = " is not significantly identified ("
+
+
+def _significance_warnings(res: IdentificationResult, std: torch.Tensor) -> tuple[str, ...]:
+    """``res.warnings`` with the significance lines of m, Jxx, Jyy, Jzz (the solver's test,
+    |estimate| < Z_WARN std) made again with ``std``."""
+    kept = tuple(w for w in res.warnings if _NOT_SIGNIFICANT not in w)
+    phi = res.parameters.phi
+    again = []
+    for j in (0, 4, 7, 9):
+        est, s = float(phi[j]), float(std[j])
+        if s > 0 and abs(est) < Z_WARN * s:
+            again.append(f"{PHI_NAMES[j]}{_NOT_SIGNIFICANT}{est:.3g} +- {s:.3g}): the motion "
+                         "hardly excited it for this noise level (the std scaled by the misfit)")
+    return kept + tuple(again)
 
 
 # --- static recordings and offsets the motion cannot separate: a reduced weighted LS

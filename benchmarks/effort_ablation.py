@@ -67,7 +67,9 @@ def main() -> None:
                 cal = record("calibration", "none", base)
                 for k, (name, spec) in enumerate(PAYLOADS.items()):
                     data = record(f"p{k}", spec, base + 1 + k)
-                    err = identify_payload(data, calibration=cal, source="effort").errors()
+                    # the estimate, also where the gains' uncertainty makes it refused
+                    err = identify_payload(data, calibration=cal, source="effort",
+                                           allow_uncertain_gains=True).errors()
                     assert err is not None
                     rows.append({"ablation": label, "without": list(without), "payload": name,
                                  "trial": trial, **err})

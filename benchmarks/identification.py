@@ -91,7 +91,8 @@ def main() -> None:
                         ident = identify_payload(
                             data, calibration=cal, source=source.split("+")[0], method=method,
                             calibrate_links="+links" in source,
-                            filtering="signals" if source.endswith("+signals") else "regressor")
+                            filtering="signals" if source.endswith("+signals") else "regressor",
+                            allow_uncertain_gains=True)  # the estimate, also where refused
                         err = ident.errors()
                         assert err is not None and ident.truth is not None
                         z = ((ident.parameters.phi - ident.truth.phi).abs()

@@ -50,15 +50,22 @@ def main() -> int:
                               ("reference pair", {"reference": paths["ref"],
                                                   "reference_mass": REFERENCE_KG,
                                                   "reference_calibration": paths["refcal"]})):
-                r = identify_payload(paths["pay"], calibration=paths["cal"], source="effort",
-                                     **kw)  # type: ignore[arg-type]
+                refused = None
+                try:
+                    r = identify_payload(paths["pay"], calibration=paths["cal"],
+                                         source="effort", **kw)  # type: ignore[arg-type]
+                except ValueError as exc:  # the gains too uncertain: the estimate anyway
+                    refused = str(exc)
+                    r = identify_payload(paths["pay"], calibration=paths["cal"],
+                                         source="effort", allow_uncertain_gains=True,
+                                         **kw)  # type: ignore[arg-type]
                 err = r.errors() or {}
                 m, s = float(r.parameters.mass), float(r.result.std[0])
                 rows.append({"unit": unit, "case": label, "mass_kg": m, "mass_std": s,
                              "mass_error_pct": 100 * (m / PAYLOAD_KG - 1),
                              "z": (m - PAYLOAD_KG) / s,
                              "com_error_mm": err.get("com_error_mm"),
-                             "gains": r.calibrated.get("scale", {})})
+                             "gains": r.calibrated.get("scale", {}), "refused": refused})
                 print(rows[-1])
     write_result("perturbed_reference", {"rows": rows})
     lines = ["## Perturbed units before and after the drive-gain fix (`perturbed_reference.py`)",
@@ -72,7 +79,9 @@ def main() -> int:
              "|---|---|---|---|---|---|---|"]
     for r in rows:
         gains = ", ".join(f"J{j} {v:.3f}" for j, v in r["gains"].items()) or "–"
-        lines.append(f"| {r['unit']} | {r['case']} | {r['mass_error_pct']:+.2f} % | "
+        case = r["case"] + (" (refused by default; `--allow-uncertain-gains`)"
+                            if r.get("refused") else "")
+        lines.append(f"| {r['unit']} | {case} | {r['mass_error_pct']:+.2f} % | "
                      f"{r['mass_std']:.4f} | {r['z']:+.2f} | {r['com_error_mm']:.1f} | "
                      f"{gains} |")
     for case in ("no reference", "reference pair"):
@@ -80,7 +89,9 @@ def main() -> int:
         lines.append("")
         lines.append(f"{case}: worst mass error {max(abs(r['mass_error_pct']) for r in sel):.2f} "
                      f"%, worst |z| {max(abs(r['z']) for r in sel):.2f}, worst com "
-                     f"{max(r['com_error_mm'] for r in sel):.1f} mm over {len(sel)} units.")
+                     f"{max(r['com_error_mm'] for r in sel):.1f} mm over {len(sel)} units; "
+                     f"refused by default (the gains alone leave more than 5 % of the mass) "
+                     f"in {sum(1 for r in sel if r.get('refused'))} of {len(sel)}.")
     update_readme("perturbed_reference", "\n".join(lines))
     print("\n".join(lines))
     return 0

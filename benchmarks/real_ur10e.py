@@ -97,15 +97,25 @@ def _halves(load: Path, unload: Path, tmp: Path) -> tuple[Path, Path, Path, Path
 
 
 def _identify(data: Path, cal: Path, **kw: Any) -> dict[str, Any]:
+    """One identify as the command runs it; where it refuses (the uncalibrated gains too
+    uncertain for the mass), the refusal and the estimate it would have given
+    (``allow_uncertain_gains``) both."""
     from torch_payload.usecases.identify import identify_payload
 
     t0, c0 = time.perf_counter(), time.process_time()
-    r = identify_payload(data, calibration=cal, source="effort", robot=ROOT / "urdf" /
-                         "ur10e.urdf", base_frame="base", sensor_frame="tool0", **kw)
+    refused = None
+    try:
+        r = identify_payload(data, calibration=cal, source="effort", robot=ROOT / "urdf" /
+                             "ur10e.urdf", base_frame="base", sensor_frame="tool0", **kw)
+    except ValueError as err:
+        refused = str(err)
+        r = identify_payload(data, calibration=cal, source="effort", robot=ROOT / "urdf" /
+                             "ur10e.urdf", base_frame="base", sensor_frame="tool0",
+                             allow_uncertain_gains=True, **kw)
     d = r.to_dict()
     return {"mass_kg": d["mass_kg"], "mass_std": d["std"][0], "com_m": d["com_m"],
             "calibrated": d["calibrated"], "notes": d["notes"],
-            "residual_rms": d.get("fit_quality", {}).get("residual_rms"),
+            "residual_rms": d.get("fit_quality", {}).get("residual_rms"), "refused": refused,
             "time_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
 
 
@@ -195,10 +205,19 @@ def _shipped() -> dict[str, Any]:
             err = f"{1000 * r['mass_kg']:+.0f} g"
         scale = r["calibrated"].get("scale", {})
         gains = ", ".join(f"J{j} {v:.3f}" for j, v in scale.items()) or "–"
-        lines.append(f"| {r['case']} | {r['mass_kg']:.3f} | {r['mass_std']:.3f} | {err} | "
+        case = r["case"] + (" (**refused** by default: gains too uncertain; estimate with "
+                            "`--allow-uncertain-gains`)" if r.get("refused") else "")
+        lines.append(f"| {case} | {r['mass_kg']:.3f} | {r['mass_std']:.3f} | {err} | "
                      f"{r['z']:+.2f} | {gains} | {r['time_s']:.1f} |")
     shipped = [r for r in rows if not r.get("ablation")]
     worst = max(abs(r["z"]) for r in shipped)
+    noref = [r for r in shipped if "no reference" in r["case"]]
+    answered = [r for r in noref if not r.get("refused")]
+    lines += ["", f"Without a reference (issue 14: mass within 5 %, or a refusal that says "
+              f"what is missing): {len(noref) - len(answered)} of {len(noref)} refused (the "
+              f"authors' constants: the gains alone leave more than 5 % of the mass); the "
+              f"answered ones within "
+              f"{max((abs(r['error_pct']) for r in answered), default=float('nan')):.1f} %."]
     lines += ["", f"Largest |z| over the {len(shipped)} identifications as shipped (the "
               f"ablation rows left out): {worst:.2f}. Import of "
               f"{4 + len(runs)} recordings: {import_s:.1f} s. Each identify includes reading "

@@ -282,7 +282,7 @@ def main(argv: list[str] | None = None) -> int:
     t1 = time.perf_counter()
     phys = identify_payload(DATA / f"{LOADED}.parquet", calibration=DATA / f"{UNLOADED}.parquet",
                             source="effort", robot=URDF, base_frame="base",
-                            sensor_frame="tool0").to_dict()
+                            sensor_frame="tool0", allow_uncertain_gains=True).to_dict()
     iso["physics route (identify --source effort)"] = {
         "mass_kg": phys["mass_kg"], "mass_std": phys["std"][0], "com_m": phys["com_m"],
         "time_s": time.perf_counter() - t1}

@@ -85,11 +85,41 @@ def test_wrong_gains_bias_the_mass_with_a_std_that_does_not_know(
 def test_an_uncalibrated_gain_prior_makes_the_std_cover_the_error(
         rec: dict[str, Path]) -> None:
     ident = identify_payload(rec["pay_k"], calibration=rec["cal_k"], source="effort",
-                             gain_std=0.1)
+                             gain_std=0.1, allow_uncertain_gains=True)
     assert abs(_z(ident, PAYLOAD_KG)) < 3
     assert ident.calibrated["mass_std_from_gains"] > 0.05
     assert any("drive gains not calibrated" in n for n in ident.notes)
     assert ident.to_dict()["calibrated"]["gain_std"]["2"] == pytest.approx(0.1)
+
+
+def test_gains_too_uncertain_for_the_mass_are_refused_saying_what_is_missing(
+        rec: dict[str, Path]) -> None:
+    """Issue 14's target without a reference: the mass within 5 %, or a refusal that says
+    what is missing. Constants 10 % uncertain leave ~9 % of a 1.2 kg box's mass: refused,
+    naming the reference, the controller's constants and the override; 2 % are answered,
+    and so is a run without a payload (its mass is about zero: nothing to be 5 % of)."""
+    with pytest.raises(ValueError, match=r"^--reference: the drive gains are not calibrated "
+                       r".*more than 5 %.*--reference FILE --reference-mass KG.*"
+                       r"--torque-constants controller.*--allow-uncertain-gains"):
+        identify_payload(rec["pay_k"], calibration=rec["cal_k"], source="effort",
+                         gain_std=0.1)
+    assert identify_payload(rec["pay_k"], calibration=rec["cal_k"], source="effort",
+                            gain_std=0.02).calibrated["mass_std_from_gains"] < 0.05 * 1.2
+    empty = identify_payload(rec["refcal_k"], calibration=rec["cal_k"], source="effort",
+                             gain_std=0.1)
+    assert abs(float(empty.parameters.mass)) < 3 * float(empty.result.std[0])
+
+
+def test_the_command_refuses_uncertain_gains_in_one_line(
+        rec: dict[str, Path], capsys: pytest.CaptureFixture[str]) -> None:
+    from torch_payload.cli import main
+
+    argv = ["identify", "--source", "effort", "--data", str(rec["pay_k"]), "--calibration",
+            str(rec["cal_k"]), "--gain-std", "0.1"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--allow-uncertain-gains" in err[0], err
+    assert main([*argv, "--allow-uncertain-gains", "--json"]) == 0
 
 
 def test_the_reference_pair_is_found_to_be_one_motion(rec: dict[str, Path]) -> None:
@@ -264,7 +294,8 @@ def test_the_perturbed_unit_misses_like_the_real_one_and_says_how_sure(
         unit: dict[str, Path]) -> None:
     ds = read_dataset(unit["pay"])
     assert "torque constants" in ds.metadata.extra["effort_source"]
-    ident = identify_payload(unit["pay"], calibration=unit["cal"], source="effort")
+    ident = identify_payload(unit["pay"], calibration=unit["cal"], source="effort",
+                             allow_uncertain_gains=True)
     assert ident.calibrated["gain_std"]["2"] == pytest.approx(0.10)
     assert abs(_z(ident, PAYLOAD_KG)) < 3
     blind = identify_payload(unit["pay"], calibration=unit["cal"], source="effort",

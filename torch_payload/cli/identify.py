@@ -41,7 +41,8 @@ def _cmd_identify(args: argparse.Namespace) -> int:
             offsets=not args.no_offsets, cutoff_hz=cutoff,
             filtering=args.filtering, reference=args.reference,
             reference_mass=args.reference_mass,
-            reference_calibration=args.reference_calibration, gain_std=args.gain_std)
+            reference_calibration=args.reference_calibration, gain_std=args.gain_std,
+            allow_uncertain_gains=args.allow_uncertain_gains)
     except (DatasetError, IdentificationError, FileNotFoundError, ValueError) as err:
         raise CommandError(str(err).replace("\n", " ")) from err
     if args.json:
@@ -84,6 +85,10 @@ def _add_identify(sub: Any) -> None:
                    help="relative std of uncalibrated drive gains (default 0.1 for efforts "
                         "imported as currents times given constants, 0.05 for the "
                         "controller's own, 0 for torques)")
+    p.add_argument("--allow-uncertain-gains", action="store_true",
+                   help="effort source without --reference: give the estimate even where "
+                        "the uncalibrated gains alone leave the mass more than 5 %% "
+                        "uncertain (refused by default)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_identify)
 

@@ -346,6 +346,7 @@ def identify_payload(
     reference_mass: float | None = None,
     reference_calibration: Dataset | str | Path | None = None,
     gain_std: float | None = None,
+    allow_uncertain_gains: bool = False,
 ) -> Identified:
     """Identify what the robot holds in ``data``.
 
@@ -372,6 +373,10 @@ def identify_payload(
         gain_std: effort source: relative std of the drive gains that no reference
             calibrates (default :data:`DEFAULT_GAIN_STD` for efforts imported as currents
             times constants, else 0); it widens the std.
+        allow_uncertain_gains: effort source without a reference: give the estimate even
+            where the uncalibrated gains alone leave its mass more uncertain than
+            :data:`GAIN_REFUSAL_SHARE` of itself (default: refused, saying what would
+            calibrate them).
 
     Returns:
         :class:`Identified`, with ``body`` "payload" (with calibration) or "effective".
@@ -533,6 +538,7 @@ def identify_payload(
             notes.append(f"drive gains calibrated on the reference ({reference_mass:g} kg): "
                          f"true torque / recorded effort = {scales}")
         elif ref_ds is None and float(gstd.max()) > 0:
+            _refuse_uncertain_gains(res, calibrated, float(gstd.max()), allow_uncertain_gains)
             notes.append(
                 f"drive gains not calibrated: the efforts are currents times torque "
                 f"constants, taken as {100 * float(gstd.max()):g} % uncertain per joint (the "
@@ -1493,6 +1499,35 @@ def _weighted_passes(R: torch.Tensor, n_rows: int
     xe = torch.cat((-x, x.new_ones(1)))
     rss = (R @ xe).square().sum(-1)
     return x, w, rss
+
+
+#: Without a reference, an effort recording whose uncalibrated drive gains alone leave the
+#: mass more uncertain than this share of itself is refused (``allow_uncertain_gains``,
+#: ``--allow-uncertain-gains`` give it anyway): the estimate cannot then be trusted to 5 %,
+#: and what would make it so is known (a reference of known mass, or the controller's own
+#: torque constants). On the real UR10e the dataset authors' constants (10 % each) left
+#: 7-8 % of the mass for the gains, and the mass was 11-15 % low; the controller's own
+#: (5 % each) 4 %, the mass within 2.6 % (``benchmarks/real_ur10e.py``).
+GAIN_REFUSAL_SHARE: float = 0.05
+
+
+def _refuse_uncertain_gains(res: IdentificationResult, calibrated: dict[str, Any],
+                            gain_std: float, allow: bool) -> None:
+    """Raise where the gains' part of the mass std is above :data:`GAIN_REFUSAL_SHARE` of a
+    mass that the recording identifies (a payload-free run's mass of about zero is
+    answered: its std says how near zero it is)."""
+    mass, std = float(res.parameters.mass), float(res.std[0])
+    from_gains = float(calibrated.get("mass_std_from_gains", 0.0))
+    if allow or not abs(mass) > Z_WARN * std or not from_gains > GAIN_REFUSAL_SHARE * abs(mass):
+        return
+    raise ValueError(
+        f"--reference: the drive gains are not calibrated (torque constants taken as "
+        f"{100 * gain_std:g} % uncertain per joint), which alone leaves the payload's mass "
+        f"+-{from_gains:.3g} kg ({100 * from_gains / abs(mass):.1f} %) uncertain around "
+        f"{mass:.4g} kg, more than {100 * GAIN_REFUSAL_SHARE:g} %; give a loaded recording of "
+        "known mass (--reference FILE --reference-mass KG), import the currents with the "
+        "controller's own constants (--torque-constants controller), pass --gain-std if the "
+        "constants were measured, or --allow-uncertain-gains for this estimate anyway")
 
 
 def _gain_std_default(ds: Dataset) -> float:

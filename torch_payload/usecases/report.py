@@ -113,8 +113,11 @@ def write_report(
                 raise ValueError("calibration: a recording without a wrench is reported "
                                  "from its joint efforts, which needs a robot-alone "
                                  "recording that moves every joint (--calibration)")
+            # the report shows the estimate with its std even where `identify` refuses
+            # it for uncalibrated gains (its notes say how much of the std they are)
             models = {"batch (OLS, efforts)": identify_payload(
-                          ds, calibration=calibration, source="effort", **frames),
+                          ds, calibration=calibration, source="effort",
+                          allow_uncertain_gains=True, **frames),
                       "online (RLS, efforts only)": run_online(
                           ds, calibration=cal, source="effort", **frames)}
         else:

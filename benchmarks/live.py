@@ -38,7 +38,14 @@ excitation), the offsets then known (not estimated again) in the payload from th
 wrench (the batch F/T route of ``live``: static motions named, the centre of mass across
 gravity scored), the isolation judged against the simulator's noise-free twin of each live
 run (its exact payload wrench). ``--inputs causal`` trains the GPs on the causal inputs
-(``InputPreprocessing``) that live then rebuilds sample by sample.
+(``InputPreprocessing``) that live then rebuilds sample by sample; ``--inputs parallel`` on
+parallel filtering (every signal, inputs and targets, through one causal low-pass, in
+training and live alike): the GPs then predict the filtered effort and wrench, and their
+effort error, isolation and payload are scored against the same filter of the measurement
+and of the truth, with the baseline's isolation through that filter beside it
+(``ne_same_filter``). Rows of another ``--inputs`` are labelled with it and kept apart by
+``--merge``. Each realistic row reports per joint the effort RMSE, the effort noise (raw and
+filtered), their ratios and the R^2 ceiling that noise allows.
 """
 
 from __future__ import annotations
@@ -299,7 +306,8 @@ def evaluate(serial: Any, baseline: NewtonEulerPredictor, live_path: Path,
                                                                        copy=True))
     tids = ds.frame["trajectory_id"].to_numpy()
     rate = ds.metadata.sample_rate_hz
-    res = stream(serial, baseline, sensors, inputs=InputPreprocessing(inputs).stream(rate),
+    prep = InputPreprocessing(inputs)
+    res = stream(serial, baseline, sensors, inputs=prep.stream(rate),
                  trajectory_id=tids, variance=True)
     compared: dict[str, dict[str, float]] = {}
     if compare:
@@ -329,26 +337,52 @@ def evaluate(serial: Any, baseline: NewtonEulerPredictor, live_path: Path,
     else:
         truth = torch.zeros_like(T["wrench"])
     gripper = T["wrench"] - truth
+
+    def filtered(x: torch.Tensor) -> torch.Tensor:
+        return torch.from_numpy(prep.lowpass(x.numpy(), rate, tids))
+
+    # the GPs' side: under parallel filtering the recording, the truth and hence the
+    # gripper's wrench as the GPs see them (the filter of each; identity otherwise)
+    ds_gp = ds
+    if prep.filters_targets:
+        from torch_payload.datasets import Dataset
+
+        ds_gp = Dataset(prep.apply(ds.frame, rate), ds.metadata)
+    T_gp = ds_gp.tensors()
+    truth_gp = filtered(truth) if prep.filters_targets else truth
+    gripper_gp = T_gp["wrench"] - truth_gp
+    Y_gp = Y
+    if prep.filters_targets:
+        s_gp = kin(T_gp["q"], T_gp["qd"], T_gp["qdd"])
+        Y_gp = regressor(s_gp.w, s_gp.al, s_gp.a, s_gp.g)
     out: dict[str, Any] = {}
     for name, key in (("gp", "serial"), ("ne", "ne")):
-        iso = res[f"{key}_isolated"].to(truth)
-        err = (iso - truth).pow(2).mean(0).sqrt()
-        wm = regression_metrics(res[f"{key}_wrench"].to(gripper), gripper)
+        gp_side = name == "gp"
+        tr, grip = (truth_gp, gripper_gp) if gp_side else (truth, gripper)
+        iso = res[f"{key}_isolated"].to(tr)
+        err = (iso - tr).pow(2).mean(0).sqrt()
+        wm = regression_metrics(res[f"{key}_wrench"].to(grip), grip)
         out[name] = {
             "samples": len(sensors),
-            "wrench": _as_metrics(res[f"{key}_wrench"].to(gripper), gripper),
+            "wrench": _as_metrics(res[f"{key}_wrench"].to(grip), grip),
             "wrench_r2_per_output": wm.r2.tolist(),
             "iso_force_N": float(err[:3].norm() / np.sqrt(3)),
             "iso_torque_Nm": float(err[3:].norm() / np.sqrt(3)),
         }
+        if not gp_side and prep.filters_targets:
+            err_f = (filtered(iso) - truth_gp).pow(2).mean(0).sqrt()
+            out[name]["iso_same_filter"] = {"iso_force_N": float(err_f[:3].norm() / np.sqrt(3)),
+                                            "iso_torque_Nm": float(err_f[3:].norm()
+                                                                   / np.sqrt(3))}
         if ds.metadata.phi_payload is not None:
-            est = _payload_from(iso, Y)
+            ds_k, Y_k = (ds_gp, Y_gp) if gp_side else (ds, Y)
+            est = _payload_from(iso, Y_k)
             true_p = InertialParameters(torch.tensor(ds.metadata.phi_payload,
                                                      dtype=torch.float64))
             if offsets_known:
                 out[name]["mass_error_pct_ols"] = float(
                     100 * abs(est.mass - true_p.mass) / true_p.mass)
-                found = payload_from_isolated(iso, ds, offsets=False)
+                found = payload_from_isolated(iso, ds_k, offsets=False)
                 est = found.parameters
                 d_com = est.com - true_p.com
                 out[name]["com_error_mm"] = float(1000 * d_com.norm())
@@ -360,12 +394,40 @@ def evaluate(serial: Any, baseline: NewtonEulerPredictor, live_path: Path,
             out[name]["mass_error_pct"] = float(100 * abs(est.mass - true_p.mass) / true_p.mass)
             # Without offsets: on paths that keep the MF's orientation, an offset and m g
             # are nearly collinear, and the offsets absorb part of a model's bias.
-            est0 = _payload_from(iso, Y, offsets=False)
+            est0 = _payload_from(iso, Y_k, offsets=False)
             out[name]["mass_error_pct_no_offsets"] = float(
                 100 * abs(est0.mass - true_p.mass) / true_p.mass)
-    em = regression_metrics(res["serial_effort"].to(T["effort"]), T["effort"])
-    out["gp"]["effort"] = _as_metrics(res["serial_effort"].to(T["effort"]), T["effort"])
+    target = T_gp["effort"]  # the measured effort, filtered under parallel filtering
+    em = regression_metrics(res["serial_effort"].to(target), target)
+    out["gp"]["effort"] = _as_metrics(res["serial_effort"].to(target), target)
     out["gp"]["effort_r2_per_output"] = em.r2.tolist()
+    out["gp"]["effort_per_joint"] = _effort_per_joint(
+        res["serial_effort"].to(target), target, ds, noise_gain=prep.noise_gain(rate),
+        raw=T["effort"])
+    exact_effort = None
+    if twin is not None:
+        # the model's error without the noise: against the noise-free twin's effort (the
+        # same motion), through the GPs' filter where they are parallel-filtered
+        exact_effort = read_dataset(twin).tensors()["effort"]
+        exact_gp = filtered(exact_effort) if prep.filters_targets else exact_effort
+        err = (res["serial_effort"].to(exact_gp) - exact_gp).pow(2).mean(0).sqrt()
+        for e, v in zip(out["gp"]["effort_per_joint"], err.tolist(), strict=True):
+            e["rmse_against_noise_free_Nm"] = v
+    if not prep.filters_targets:
+        # the counterfactual: this model's prediction low-passed *afterwards* by the same
+        # causal filter, against the measured effort through it (what parallel filtering
+        # scores against): how much of its gain a post-filter alone gives
+        post = InputPreprocessing("parallel")
+        pf = torch.from_numpy(post.lowpass(res["serial_effort"].numpy(), rate, tids))
+        mf = torch.from_numpy(post.lowpass(T["effort"].numpy(), rate, tids))
+        out["gp"]["effort_post_filtered_per_joint"] = _effort_per_joint(
+            pf, mf, ds, noise_gain=post.noise_gain(rate), raw=T["effort"])
+        if exact_effort is not None:
+            exact_f = torch.from_numpy(post.lowpass(exact_effort.numpy(), rate, tids))
+            err = (pf - exact_f).pow(2).mean(0).sqrt()
+            for e, v in zip(out["gp"]["effort_post_filtered_per_joint"], err.tolist(),
+                            strict=True):
+                e["rmse_against_noise_free_Nm"] = v
     if urdf_effort is not None:
         with torch.no_grad():
             pe = urdf_effort(torch.cat((T["q"], T["qd"], T["qdd"]), -1)).to(T["effort"])
@@ -379,6 +441,15 @@ def evaluate(serial: Any, baseline: NewtonEulerPredictor, live_path: Path,
         out["gp"]["latency_compare_ms"] = compared
     out["ne"]["latency_ms"] = _percentiles(res["t_ne"])
     return out
+
+
+def _effort_per_joint(pred: torch.Tensor, target: torch.Tensor, ds: Any, *,
+                      noise_gain: float, raw: torch.Tensor) -> list[dict[str, Any]]:
+    """``torch-payload live``'s per-joint effort record (RMSE, noise raw and filtered, their
+    ratios, R^2 and its ceiling; :func:`torch_payload.usecases.live._effort_per_joint`)."""
+    from torch_payload.usecases.live import _effort_per_joint as per_joint
+
+    return per_joint(pred, target, ds, noise_gain=noise_gain, raw=raw)
 
 
 def study_rows() -> dict[str, dict[str, float]]:
@@ -494,8 +565,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 SerialPredictor(effort.gp, wrench.gp).precompute(variance=False), False),
                        "deployed file, prior traced, variance": (
                 deployed_predictor(effort.gp, wrench.gp), True)}
-            row: dict[str, Any] = {"variant": name, **common, "effort_model": e_rec,
-                                   "wrench_model": w_rec}
+            label = name if setup.inputs == "recorded" else f"{name}, {setup.inputs} inputs"
+            row: dict[str, Any] = {"variant": label, **common, "inputs": setup.inputs,
+                                   "effort_model": e_rec, "wrench_model": w_rec}
             for p, path in live.items():
                 ev = evaluate(serial, baseline, path, kin, urdf_effort, twin=twins[p],
                               offsets_known=tare is not False, inputs=setup.inputs,
@@ -506,7 +578,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                          {k: v for k, v in ev["gp"].items() if "per_output" not in k})
             results.append(row)
         results.append({"variant": "Newton-Euler (identified gripper) / URDF efforts",
-                        **common,
+                        **common, "inputs": setup.inputs,
                         "phi_gripper_identified": phi_gripper.phi.tolist(), **ne_done})
     return {"setup": setup.__dict__, "payload": {"name": PAYLOAD_NAME, "spec": PAYLOAD},
             "noise": noises, "rows": results, "study_best": study_rows(), "targets": TARGETS}
@@ -616,8 +688,11 @@ def markdown(payload: dict[str, Any]) -> str:
             sr, train = "–", "– (20 s excitation)"
             eff = _f(n["effort"]["r2"]) if "effort" in n else "–"
         plant = r["plant"] + _tare_label(r.get("ft_tare", False), r.get("noise", "none"))
+        variant = r["variant"]
+        if "effort_model" not in r and r.get("inputs", "recorded") != "recorded":
+            variant += f" (beside the {r['inputs']}-input GPs, the same run)"
         lines.append(
-            f"| {r['variant']} | {r['dataset']} | {plant} | {sr} | {eff} |"
+            f"| {variant} | {r['dataset']} | {plant} | {sr} | {eff} |"
             f" {_f(n['wrench']['r2'])} | {_f(n['iso_force_N'])} / {_f(n['iso_torque_Nm'], '.4f')} |"
             f" {_f(p['iso_force_N'])} / {_f(p['iso_torque_Nm'], '.4f')} |"
             f" {_f(p.get('mass_error_pct'), '.2f')} /"
@@ -625,6 +700,7 @@ def markdown(payload: dict[str, Any]) -> str:
             f" | {_f(n['latency_ms']['p50'], '.2f')} / {_f(n['latency_ms']['p99'], '.2f')}"
             f"{'' if 'predictor' in n or 'effort_model' not in r else ' (older path)'} |"
             f" {train} |")
+    lines += _per_joint_lines(payload)
     best = payload["study_best"]
     def b(ds: str, kind: str, ev: str) -> str:
         v = best.get(f"{ds}|{kind}|{ev}")
@@ -693,7 +769,9 @@ def markdown(payload: dict[str, Any]) -> str:
                   "|---|---|" + "---|" * len(names)]
         for r in cmp_rows:
             c = r["none"]["latency_compare_ms"]
-            lines.append(f"| {r['dataset']} | {r['plant']} | " + " | ".join(
+            inputs = r.get("inputs", "recorded")
+            plant = r["plant"] + ("" if inputs == "recorded" else f", {inputs} inputs")
+            lines.append(f"| {r['dataset']} | {plant} | " + " | ".join(
                 f"{c[n]['p50']:.2f} / {c[n]['p99']:.2f} (CPU {c[n]['cpu']['p50']:.2f} /"
                 f" {c[n]['cpu']['p99']:.2f})" for n in names) + " |")
     lines += ["", "Targets (issue, on new trajectories; best learned model per condition; the"
@@ -707,21 +785,83 @@ def markdown(payload: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _per_joint_lines(payload: dict[str, Any]) -> list[str]:
+    """The realistic rows' effort model per joint (noise, ratios, R^2 and its ceiling) and
+    their isolation beside the baseline's, raw and through the GPs' filter."""
+    rows = [r for r in payload["rows"]
+            if "effort_model" in r and "effort_per_joint" in r.get("none", {})]
+    if not rows:
+        return []
+
+    def j6(rec: list[dict[str, Any]], key: str, fmt: str = ".3f") -> str:
+        return " / ".join(_f(e.get(key), fmt) for e in rec)
+
+    out = ["", "Realistic rows, the effort model per joint (joints 1 / ... / 6; gripper-only"
+           " live run). Under *parallel inputs* the model predicts the filtered effort and is"
+           " scored against the measured effort through the same causal filter; its noise"
+           " is then the filtered noise (the raw std times the filter's noise gain,"
+           " sqrt(sum h^2) = 0.40 at 10 Hz), the floor of a perfect model, and the ceiling"
+           " of R^2 is 1 - that noise^2 / var(target). *Recorded model, low-passed after*:"
+           " the recorded-input model's prediction through the same filter, scored the same"
+           " way (what a post-filter alone gives). Target: RMSE <= 1.3 x the effort noise.",
+           " *Against the noise-free twin*: the same prediction against the effort of the"
+           " run's noise-free twin (same motion), through the same filter where the model"
+           " is filtered: the model's own error, without the noise.",
+           "", "| variant | dataset | plant | RMSE N m | effort noise N m (filtered) |"
+           " RMSE / noise | RMSE / filtered noise | R^2 | R^2 ceiling | RMSE against the"
+           " raw measured effort N m | RMSE against the noise-free twin N m |",
+           "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        variants = [(r["variant"], r["none"]["effort_per_joint"])]
+        if "effort_post_filtered_per_joint" in r["none"]:
+            variants.append((f"{r['variant']}, low-passed after",
+                             r["none"]["effort_post_filtered_per_joint"]))
+        plant = r["plant"] + _tare_label(r.get("ft_tare", False), r.get("noise", "none"))
+        for name, rec in variants:
+            out.append(
+                f"| {name} | {r['dataset']} | {plant} | {j6(rec, 'rmse_Nm')} |"
+                f" {j6(rec, 'noise_std_Nm', 'g')} ({j6(rec, 'filtered_noise_std_Nm', '.3g')}) |"
+                f" {j6(rec, 'rmse_over_noise', '.2f')} |"
+                f" {j6(rec, 'rmse_over_filtered_noise', '.2f')} | {j6(rec, 'r2', '.4f')} |"
+                f" {j6(rec, 'r2_ceiling', '.4f')} | {j6(rec, 'rmse_against_raw_Nm')} |"
+                f" {j6(rec, 'rmse_against_noise_free_Nm')} |")
+    out += ["", "Their isolation without payload (N / N m), the serial route against the"
+            " truth through the GPs' filter (zero here), the baseline raw and through the"
+            " same filter:", "", "| variant | dataset | plant | serial | Newton–Euler |"
+            " Newton–Euler, same filter |", "|---|---|---|---|---|---|"]
+    ne = {(r["dataset"], r["plant"], r.get("noise"), r.get("inputs", "recorded")): r
+          for r in payload["rows"] if "effort_model" not in r}
+    for r in rows:
+        n = r["none"]
+        b = ne.get((r["dataset"], r["plant"], r.get("noise"), r.get("inputs", "recorded")),
+                   {}).get("none", {})
+        same = b.get("iso_same_filter", {})
+        plant = r["plant"] + _tare_label(r.get("ft_tare", False), r.get("noise", "none"))
+        out.append(f"| {r['variant']} | {r['dataset']} | {plant} |"
+                   f" {_f(n['iso_force_N'])} / {_f(n['iso_torque_Nm'], '.4f')} |"
+                   f" {_f(b.get('iso_force_N'))} / {_f(b.get('iso_torque_Nm'), '.4f')} |"
+                   f" {_f(same.get('iso_force_N'))} / {_f(same.get('iso_torque_Nm'), '.4f')} |")
+    return out
+
+
 def _target_lines(payload: dict[str, Any]) -> list[str]:
     t = payload["targets"]
     out = []
-    def cond(r: dict[str, Any]) -> tuple[str, str, Any, str]:
-        return (r["dataset"], r["plant"], r.get("ft_tare", False), r.get("noise", "none"))
+    def cond(r: dict[str, Any]) -> tuple[str, str, Any, str, str]:
+        return (r["dataset"], r["plant"], r.get("ft_tare", False), r.get("noise", "none"),
+                r.get("inputs", "recorded"))
 
     conditions = sorted({cond(r) for r in payload["rows"]},
                         key=lambda c: (c[3], c[1] != "nominal", str(c[2]),
-                                       DATASETS.index(c[0])))
-    for ds, plant, tare, noise in conditions:
-        rows = [r for r in payload["rows"] if cond(r) == (ds, plant, tare, noise)
+                                       DATASETS.index(c[0]), c[4]))
+    for ds, plant, tare, noise, inputs in conditions:
+        rows = [r for r in payload["rows"] if cond(r) == (ds, plant, tare, noise, inputs)
                 and "effort_model" in r]
         if not rows:
             continue
-        label = f"{ds}, {plant}" + _tare_label(tare, noise)
+        label = f"{ds}, {plant}" + _tare_label(tare, noise) + (
+            "" if inputs == "recorded" else f", {inputs} inputs (effort R^2 against the"
+            " filtered effort)")
 
         def best(get: Any, higher: bool, rows: list[dict[str, Any]] = rows
                  ) -> tuple[float, str]:
@@ -774,9 +914,11 @@ def main(argv: list[str] | None = None) -> int:
                     help="the variants of the realistic-noise rows (both plants, re-zeroed)")
     ap.add_argument("--realistic-datasets", nargs="+", default=list(DATASETS),
                     choices=DATASETS)
-    ap.add_argument("--inputs", default="recorded", choices=["recorded", "causal"],
+    ap.add_argument("--inputs", default="recorded", choices=["recorded", "causal", "parallel"],
                     help="the GPs' input preprocessing (InputPreprocessing): the recorded "
-                         "columns, or qdd rebuilt causally (training and live alike)")
+                         "columns, qdd rebuilt causally, or parallel filtering (every signal, "
+                         "inputs and targets, through one causal low-pass); training and "
+                         "live alike")
     ap.add_argument("--merge", action="store_true",
                     help="keep the rows of results/live.json of the conditions not run now")
     ap.add_argument("--retrain", action="store_true", help="ignore cached checkpoints")
@@ -812,7 +954,7 @@ def main(argv: list[str] | None = None) -> int:
 
             def key(r: dict[str, Any]) -> tuple[Any, ...]:
                 return (r["dataset"], r["plant"], r.get("ft_tare", False),
-                        r.get("noise", "none"))
+                        r.get("noise", "none"), r.get("inputs", "recorded"))
 
             ran = {key(r) for r in payload["rows"]}
             kept = [r for r in old["rows"] if key(r) not in ran]

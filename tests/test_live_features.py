@@ -21,9 +21,9 @@ TRAIN = {"dataset": "cartesian", "trajectories": 4, "chain_length": 4, "seed": 0
          "noise": "realistic"}
 
 
-def _module(path: Path, **kw: Any) -> PayloadDataModule:
+def _module(path: Path, kind: str = "causal", **kw: Any) -> PayloadDataModule:
     return PayloadDataModule(str(path), generate=TRAIN, batch_size=300, val_fraction=0.25,
-                             test_fraction=0.0, input_preprocessing="causal", **kw)
+                             test_fraction=0.0, input_preprocessing=kind, **kw)
 
 
 def test_training_rows_equal_the_live_inputs_built_sample_by_sample(tmp_path: Path) -> None:
@@ -66,20 +66,74 @@ def test_live_refuses_models_whose_inputs_were_built_differently() -> None:
         _input_preprocessing(causal, old)
 
 
-def test_live_with_causal_models_rebuilds_their_inputs(tmp_path: Path) -> None:
-    """Models trained on causal inputs: live says so and streams with them (a small run;
-    the accuracy of these tiny GPs is not the point)."""
+def _tiny_models(tmp_path: Path, kind: str) -> dict[str, Path]:
     ckpts = {}
     for name, cls in (("effort", EffortGP), ("wrench", WrenchGP)):
-        dm = _module(tmp_path / "train.parquet", subsample=400)
+        dm = _module(tmp_path / "train.parquet", kind, subsample=400)
         trainer = pl.Trainer(max_epochs=1, accelerator="cpu", devices=1, logger=False,
                              enable_checkpointing=False, enable_progress_bar=False,
                              enable_model_summary=False)
         trainer.fit(cls(num_inducing=16), datamodule=dm)
         ckpts[name] = tmp_path / f"{name}.ckpt"
         trainer.save_checkpoint(ckpts[name])
+    return ckpts
+
+
+def test_live_with_causal_models_rebuilds_their_inputs(tmp_path: Path) -> None:
+    """Models trained on causal inputs: live says so and streams with them (a small run;
+    the accuracy of these tiny GPs is not the point)."""
+    ckpts = _tiny_models(tmp_path, "causal")
     result = run_live(ckpts["effort"], ckpts["wrench"], trajectories=1, seed=3,
                       out_dir=tmp_path / "live", progress=False, calibration_s=5.0)
     assert result.info["input_preprocessing"]["kind"] == "causal"
     assert any("GP inputs built causally" in n for n in result.info["notes"])
     assert np.isfinite(result.metrics["effort (serial, 1st model)"]["rmse"])
+
+
+def test_live_with_parallel_filtering_scores_the_filtered_effort(tmp_path: Path) -> None:
+    """Models trained with parallel filtering (realistic noise, tiny GPs): live streams
+    with it, scores the effort against the filtered measurement beside both noises (the
+    filtered one is the raw times the filter's noise gain, ~0.40), the R^2 ceiling from the
+    filtered noise, and puts the baseline's isolation through the same filter beside the
+    serial one."""
+    ckpts = _tiny_models(tmp_path, "parallel")
+    result = run_live(ckpts["effort"], ckpts["wrench"], trajectories=1, seed=3,
+                      noise="realistic", out_dir=tmp_path / "live", progress=False,
+                      calibration_s=5.0)
+    info = result.info
+    assert info["input_preprocessing"]["kind"] == "parallel"
+    assert any("parallel filtering" in n for n in info["notes"])
+    gain = InputPreprocessing("parallel").noise_gain(125.0)
+    for e in info["effort_per_joint"]:
+        assert e["filtered_noise_std_Nm"] == pytest.approx(e["noise_std_Nm"] * gain, rel=1e-12)
+        assert e["rmse_over_filtered_noise"] == pytest.approx(e["rmse_Nm"]
+                                                              / e["filtered_noise_std_Nm"])
+        assert e["r2_ceiling"] < 1 and e["rmse_against_raw_Nm"] > 0
+    iso = info["isolation_rmse"]
+    assert set(iso) == {"serial", "Newton-Euler", "Newton-Euler, same filter"}
+    # the filter takes most of the F/T white noise out of the baseline's isolation too
+    assert iso["Newton-Euler, same filter"]["force_rmse_N"] < iso["Newton-Euler"]["force_rmse_N"]
+    assert "filtered noise" in result.table()
+
+
+def test_replay_with_parallel_filtering_isolates_from_the_filtered_measurement(
+        tmp_path: Path) -> None:
+    """Replay of a recording through a parallel-filtered effort model: the measured effort
+    in the stream is the recording's through the same causal filter (1e-12: the stream's
+    per-sample recursion against the whole-trajectory one), and the isolated torque is that
+    minus the prediction."""
+    from torch_payload.usecases.replay import replay_recording
+
+    ckpts = _tiny_models(tmp_path, "parallel")
+    data = tmp_path / "train.parquet"
+    result = replay_recording(ckpts["effort"], data, out_dir=None)
+    ds = read_dataset(data)
+    prep = InputPreprocessing("parallel")
+    want = prep.lowpass(ds.frame[["effort_1", "effort_2"]].to_numpy(), ds.metadata.sample_rate_hz,
+                        ds.frame["trajectory_id"].to_numpy())
+    st = result.stream
+    np.testing.assert_allclose(st[["effort_1", "effort_2"]].to_numpy(), want, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(st["effort_1_isolated"], st["effort_1"] - st["effort_1_pred"],
+                               rtol=0, atol=1e-12)
+    assert result.info["input_preprocessing"]["kind"] == "parallel"
+    assert any("filtered effort" in n for n in result.info["notes"])

@@ -223,3 +223,23 @@ def test_a_wrench_model_on_untared_noisy_data_is_told_to_tare(
         assert len(lines) == expected, (path.name, features, lines)
         if expected:
             assert str(path) in lines[0] and "torch-payload tare" in lines[0]
+
+
+def test_parallel_filtering_filters_inputs_and_targets(tiny_path: Path) -> None:
+    """input_preprocessing="parallel": the served x and y are the recording's columns through
+    the same causal filter (tests/test_parallel_filtering.py checks them against the live
+    stream); it needs a cut-off, refused at construction otherwise."""
+    from torch_payload.models.features import InputPreprocessing
+
+    with pytest.raises(ValueError, match="input_cutoff_hz"):
+        PayloadDataModule(str(tiny_path), features="effort", input_preprocessing="parallel",
+                          input_cutoff_hz=None)
+    dm = _dm(str(tiny_path), input_preprocessing="parallel", test_fraction=0.0)
+    ds = read_dataset(tiny_path)
+    want = InputPreprocessing("parallel").apply(ds.frame, ds.metadata.sample_rate_hz)
+    assert dm.feature_set is not None
+    item = dm.trajectories("all").items[0]
+    rows = np.flatnonzero(ds.frame["trajectory_id"].to_numpy() == int(item["trajectory_id"]))
+    for key, cols in (("x", dm.feature_set.inputs), ("y", dm.feature_set.targets)):
+        np.testing.assert_array_equal(item[key].numpy(), want[list(cols)].to_numpy()[rows])
+        assert not np.array_equal(item[key].numpy(), ds.frame[list(cols)].to_numpy()[rows])

@@ -16,7 +16,9 @@ Three split protocols:
   ``test/...``, and :attr:`PayloadDataModule.protocol` says so.
 
 Training batches are random rows (inputs and targets of the model's feature set, physical
-units, float64). Validation, test and predict batches are whole trajectories in time order
+units, float64; with ``input_preprocessing="parallel"`` both the causally filtered values,
+see :class:`~torch_payload.models.features.InputPreprocessing`). Validation, test and
+predict batches are whole trajectories in time order
 (one batch each, with their ids; under ``"shuffled_rows"`` the rows of a trajectory that
 fell into that split). Standardizers are not fitted here: the model fits them on
 :meth:`PayloadDataModule.train_arrays` (training rows only) and keeps them in its state.
@@ -168,10 +170,16 @@ class PayloadDataModule(pl.LightningDataModule):
             :data:`DEFAULT_SENSOR_FRAME`.
         input_preprocessing: how the input values are built
             (:class:`~torch_payload.models.features.InputPreprocessing`): ``"recorded"``
-            (default: the columns as they are) or ``"causal"`` (qdd from the backward
-            difference of qd, causally low-passed at ``input_cutoff_hz``), what ``live``
-            then rebuilds sample by sample; recorded in the checkpoint's data summary.
-        input_cutoff_hz: that low-pass's cut-off [Hz] (``None``: unfiltered).
+            (default: the columns as they are), ``"causal"`` (qdd from the backward
+            difference of qd, causally low-passed at ``input_cutoff_hz``) or ``"parallel"``
+            (qdd from the backward difference, then every signal column, the targets
+            included, through the same causal low-pass, restarted at each trajectory: the
+            model learns the filtered effort or wrench from filtered inputs, and ``x``,
+            ``y`` and ``sensors`` of every split are the filtered values), what ``live``
+            and ``replay`` then rebuild sample by sample; recorded in the checkpoint's data
+            summary.
+        input_cutoff_hz: that low-pass's cut-off [Hz] (``None``: unfiltered; not with
+            ``"parallel"``).
     """
 
     def __init__(

@@ -41,10 +41,55 @@ zero at each trajectory's start, as the online estimator's row filter is):
     \ddot q_0 = \mathrm{LP}(0)
 
 q and qd stay as recorded (encoder quantisation and 3e-3 rad/s: small against their range).
+
+``"parallel"`` carries the identification's parallel filtering (``identify --filtering
+regressor``, the online estimator's row filter: one filter on both sides of the equation)
+over to a learned model, on the signals themselves: qdd rebuilt
+causally as for ``"causal"`` but *not* low-passed on its own, then one causal Butterworth
+:math:`\mathrm{LP}` (the same filter, restarted at each trajectory's start) applied to
+*every* signal column, inputs and targets alike (q, qd, qdd, effort, wrench):
+
+.. math::
+
+    \tilde x_k = \mathrm{LP}(x)_k, \quad x \in \{q, \dot q, \Delta\dot q\, f_s, \tau, w\},
+    \qquad \text{the model learns}\ \tilde\tau \approx f(\tilde q, \tilde{\dot q},
+    \tilde{\ddot q})
+
+The filter starts at rest on each trajectory's first sample (``start="rest"``: the samples
+before it are taken as equal to it, which a trajectory that starts at rest makes true; the
+backward difference is 0 there, so qdd starts from zero). Why it helps: the recorded qdd
+is a difference of a noisy qd, and :math:`M(q)\,\ddot q` carries that differentiated
+noise into the relation the model has to learn; ``"causal"`` filters qdd alone, which
+leaves it ~42 ms (the filter's group delay) behind the effort it is paired with. Filtering
+both sides keeps them in step. What commutes with the linear, time-invariant filter:
+
+- exactly: the differentiation (:math:`\mathrm{LP}(\Delta\dot q) = \Delta\,\mathrm{LP}
+  (\dot q)`, zero-state on the same samples), every term linear with constant coefficients
+  (rotor inertia :math:`I_r\ddot q`, viscous :math:`f_v\dot q`, constant offsets: DC gain
+  1), and the sensor noise, which stays additive (:math:`\mathrm{LP}(\tau+\epsilon) =
+  \mathrm{LP}(\tau)+\mathrm{LP}(\epsilon)`);
+- only approximately: the terms nonlinear in the state, :math:`M(q)\ddot q`, :math:`g(q)`,
+  :math:`C(q,\dot q)\dot q`, :math:`\mathrm{LP}(M(q)\ddot q) \approx M(\mathrm{LP}\,q)\,
+  \mathrm{LP}(\ddot q)`, with an error of the order of :math:`\dot M` times the filter's
+  time constant (the arm's configuration must change slowly against the filter's ~40 ms
+  group delay); and Coulomb friction, :math:`\mathrm{LP}(\mathrm{sign}\,\dot q) \ne
+  \mathrm{sign}(\mathrm{LP}\,\dot q)`, which breaks for a few time constants at each
+  velocity reversal (the identification's parallel filtering avoids this by filtering the
+  rows built from the recorded signals instead; a GP's input is the signal itself). The GP
+  learns what is left; on ``benchmarks/live.py``'s realistic rows the model's own error,
+  not the filtered noise, is most of its remaining error (``benchmarks/README.md``).
+
+The model's effort "noise" is then the *filtered* noise, :math:`\sigma\sqrt{\sum_k h_k^2}`
+(:math:`h` the filter's impulse response; :meth:`InputPreprocessing.noise_gain`, about
+0.40 at 10 Hz, 125 Hz), the floor a perfect model of the filtered noise-free effort would
+score; its prediction is the *filtered* effort (and wrench), so whatever is measured minus
+predicted must subtract it from the same filtered measurement (``live`` and ``replay``
+take the measured values from the same stream).
 """
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Final
@@ -64,7 +109,13 @@ from torch_payload.datasets import (
     WRENCH_COLUMNS,
 )
 from torch_payload.models._settings import INPUT_STD_FLOOR, TARGET_STD_FLOOR
-from torch_payload.signal import DEFAULT_CUTOFF_HZ, DEFAULT_ORDER, StreamingLowpass, causal_lowpass
+from torch_payload.signal import (
+    DEFAULT_CUTOFF_HZ,
+    DEFAULT_ORDER,
+    StreamingLowpass,
+    causal_lowpass,
+    filter_variance_inflation,
+)
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -304,17 +355,30 @@ class Standardizer(nn.Module):
 
 
 #: The kinds of :class:`InputPreprocessing` (module docstring).
-INPUT_PREPROCESSINGS: Final = ("recorded", "causal")
+INPUT_PREPROCESSINGS: Final = ("recorded", "causal", "parallel")
+
+
+def _trajectory_slices(trajectory_id: np.ndarray) -> list[slice]:
+    """Runs of equal ids in ``trajectory_id: (N,)`` (a recording in time order)."""
+    tid = np.asarray(trajectory_id)
+    if len(tid) == 0:
+        return []
+    edges = np.flatnonzero(tid[1:] != tid[:-1]) + 1
+    bounds = np.r_[0, edges, len(tid)]
+    return [slice(int(a), int(b)) for a, b in itertools.pairwise(bounds)]
 
 
 @dataclass(frozen=True)
 class InputPreprocessing:
-    """How a model's input values are built from a recording (module docstring).
+    """How a model's input (and, for ``"parallel"``, target) values are built from a
+    recording (module docstring).
 
     Attributes:
-        kind: ``"recorded"`` (the columns as they are) or ``"causal"`` (qdd from the
-            backward difference of qd, causally low-passed).
-        cutoff_hz: the low-pass cut-off [Hz] of the causal qdd; ``None``: unfiltered.
+        kind: ``"recorded"`` (the columns as they are), ``"causal"`` (qdd from the
+            backward difference of qd, causally low-passed) or ``"parallel"`` (qdd from the
+            backward difference of qd, then every signal column, inputs and targets, through
+            the same causal low-pass).
+        cutoff_hz: the low-pass cut-off [Hz]; ``None``: unfiltered (``"causal"`` only).
         order: the Butterworth order.
     """
 
@@ -330,6 +394,26 @@ class InputPreprocessing:
                                                and self.cutoff_hz > 0):
             raise ValueError(f"input_cutoff_hz: expected a positive cut-off [Hz] or None, got "
                              f"{self.cutoff_hz}")
+        if self.kind == "parallel" and self.cutoff_hz is None:
+            raise ValueError("input_cutoff_hz: expected a positive cut-off [Hz] with "
+                             "input_preprocessing 'parallel' (it is the filter), got None")
+
+    @property
+    def filters_targets(self) -> bool:
+        """Whether the targets (and every other signal column) are low-passed too: then a
+        model predicts the *filtered* effort or wrench."""
+        return self.kind == "parallel"
+
+    def noise_gain(self, rate_hz: float) -> float:
+        r"""The std of white noise after this preprocessing over its std before,
+        :math:`\sqrt{\sum_k h_k^2}` (:math:`h` the causal filter's impulse response), for
+        the target columns: about 0.40 at 10 Hz, 125 Hz (order 4) for ``"parallel"``; 1
+        for the kinds that leave the targets as recorded. From
+        :func:`torch_payload.signal.filter_variance_inflation`, its reciprocal square."""
+        if not self.filters_targets:
+            return 1.0
+        return float(1.0 / np.sqrt(filter_variance_inflation(rate_hz, self.cutoff_hz,
+                                                             self.order)))
 
     def to_dict(self) -> dict[str, Any]:
         """Plain form for a checkpoint's data summary; :meth:`from_dict` reads it back."""
@@ -343,24 +427,73 @@ class InputPreprocessing:
         return cls(str(d.get("kind", "recorded")), d.get("cutoff_hz", DEFAULT_CUTOFF_HZ),
                    int(d.get("order", DEFAULT_ORDER)))
 
-    def qdd(self, qd: np.ndarray, rate_hz: float) -> np.ndarray:
-        """The causal qdd ``(n, 6)`` [rad/s^2] of one trajectory's ``qd: (n, 6)`` [rad/s]."""
+    def describe(self) -> str:
+        """One line for notes: what the model's values are."""
+        if self.kind == "recorded":
+            return "the recorded columns"
+        if self.kind == "causal":
+            return (f"qdd from the backward difference of qd, low-passed at {self.cutoff_hz} "
+                    "Hz (causal), the other columns as recorded")
+        return (f"parallel filtering: qdd from the backward difference of qd, then every "
+                f"signal (q, qd, qdd, effort, wrench; inputs and targets) through the same "
+                f"causal {self.order}th-order {self.cutoff_hz} Hz low-pass, restarted at "
+                "each trajectory")
+
+    def _difference(self, qd: np.ndarray, rate_hz: float) -> np.ndarray:
         d = np.zeros_like(qd, dtype=np.float64)
         d[1:] = np.diff(qd, axis=0) * rate_hz
-        if self.cutoff_hz is None or len(d) == 0:
+        return d
+
+    def qdd(self, qd: np.ndarray, rate_hz: float) -> np.ndarray:
+        """The causal qdd ``(n, 6)`` [rad/s^2] of one trajectory's ``qd: (n, 6)`` [rad/s]
+        (``"causal"``; for ``"parallel"`` the backward difference before the common
+        low-pass of :meth:`apply`)."""
+        d = self._difference(qd, rate_hz)
+        if self.kind == "parallel" or self.cutoff_hz is None or len(d) == 0:
             return d
         return causal_lowpass(d, rate_hz, self.cutoff_hz, order=self.order, start="zero")
 
+    def lowpass(self, values: np.ndarray, rate_hz: float, trajectory_id: np.ndarray
+                ) -> np.ndarray:
+        """``values: (N, C)`` (any signals, rows of ``trajectory_id: (N,)`` in time order)
+        through this preprocessing's causal low-pass, restarted at rest at each
+        trajectory's first sample: what ``"parallel"`` does to a column, e.g. to a quantity
+        derived from the recording (a truth, another predictor's residual) that must be
+        compared with a parallel-filtered model's output. ``"recorded"``/``"causal"``:
+        ``values`` unchanged (a float64 copy)."""
+        x = np.array(values, dtype=np.float64)
+        if not self.filters_targets or len(x) == 0:
+            return x
+        assert self.cutoff_hz is not None
+        for part in _trajectory_slices(trajectory_id):
+            x[part] = causal_lowpass(x[part], rate_hz, self.cutoff_hz, order=self.order,
+                                     start="rest")
+        return x
+
     def apply(self, frame: pd.DataFrame, rate_hz: float) -> pd.DataFrame:
-        """``frame`` with its qdd columns rebuilt per trajectory (training; a copy), or
-        ``frame`` itself for ``"recorded"``. Rows of a trajectory must be in time order."""
+        """``frame`` with its columns rebuilt per trajectory (training; a copy), or
+        ``frame`` itself for ``"recorded"``. ``"causal"`` rebuilds qdd; ``"parallel"``
+        rebuilds qdd and low-passes every column of
+        :data:`~torch_payload.datasets.SENSOR_COLUMNS` the frame has (``t`` and the ids
+        stay). Rows of a trajectory must be in time order."""
         if self.kind == "recorded":
             return frame
         out = frame.copy()
         qd_cols, qdd_cols = list(QD_COLUMNS), list(QDD_COLUMNS)
+        cols = ([c for c in SENSOR_COLUMNS if c in frame.columns] if self.kind == "parallel"
+                else qdd_cols)
+        values = frame[cols].to_numpy(np.float64, copy=True)
+        at_qdd = [cols.index(c) for c in qdd_cols]
+        qd_all = frame[qd_cols].to_numpy(np.float64)
         for _, rows in frame.groupby("trajectory_id", sort=False).indices.items():
-            qd = frame[qd_cols].to_numpy(np.float64)[rows]
-            out.iloc[rows, [out.columns.get_loc(c) for c in qdd_cols]] = self.qdd(qd, rate_hz)
+            x = values[rows]
+            x[:, at_qdd] = self.qdd(qd_all[rows], rate_hz)
+            if self.kind == "parallel" and len(rows):
+                assert self.cutoff_hz is not None
+                x = causal_lowpass(x, rate_hz, self.cutoff_hz, order=self.order,
+                                   start="rest")
+            values[rows] = x
+        out[cols] = values
         return out
 
     def stream(self, rate_hz: float, columns: Sequence[str] = SENSOR_COLUMNS
@@ -372,28 +505,50 @@ class InputPreprocessing:
 class CausalInputs:
     """:meth:`InputPreprocessing.apply` sample by sample: call :meth:`start` at each
     trajectory's first sample, then ``self(sensors)`` for each sample ``(1, C)`` or ``(C,)``
-    (columns ``columns``), which returns it with qdd replaced by the causal one."""
+    (columns ``columns``, which must hold the six qd and the six qdd), which returns it
+    with qdd replaced by the causal one and, for ``"parallel"``, every column of
+    :data:`~torch_payload.datasets.SENSOR_COLUMNS` among ``columns`` low-passed (one
+    :class:`~torch_payload.signal.StreamingLowpass` over them, started at rest on the
+    trajectory's first sample, as :func:`~torch_payload.signal.causal_lowpass` in
+    training)."""
 
     def __init__(self, prep: InputPreprocessing, rate_hz: float,
                  columns: Sequence[str] = SENSOR_COLUMNS) -> None:
         self.prep, self.rate_hz = prep, float(rate_hz)
         pos = {c: i for i, c in enumerate(columns)}
+        if missing := [c for c in (*QD_COLUMNS, *QDD_COLUMNS) if c not in pos]:
+            raise ValueError(f"columns: the causal inputs need qd and qdd, missing {missing}")
         self._qd = [pos[c] for c in QD_COLUMNS]
         self._qdd = torch.tensor([pos[c] for c in QDD_COLUMNS])
+        self._qdd_np = np.array([pos[c] for c in QDD_COLUMNS])
+        self._signals = np.array([pos[c] for c in SENSOR_COLUMNS if c in pos])
+        self._signals_t = torch.from_numpy(self._signals)
         self.start()
 
     def start(self) -> None:
-        """A new trajectory: no previous qd, the filter at zero."""
+        """A new trajectory: no previous qd, the filter restarted."""
         self._prev: np.ndarray | None = None
-        self._lp = (None if self.prep.cutoff_hz is None else
-                    StreamingLowpass(6, self.rate_hz, self.prep.cutoff_hz,
-                                     order=self.prep.order, start="zero"))
+        p = self.prep
+        if p.cutoff_hz is None:
+            self._lp = None
+        elif p.kind == "parallel":
+            self._lp = StreamingLowpass(len(self._signals), self.rate_hz, p.cutoff_hz,
+                                        order=p.order, start="rest")
+        else:
+            self._lp = StreamingLowpass(6, self.rate_hz, p.cutoff_hz, order=p.order,
+                                        start="zero")
 
     def __call__(self, sensors: torch.Tensor) -> torch.Tensor:
-        qd = sensors.reshape(-1)[self._qd].detach().cpu().numpy().astype(np.float64)
+        row = sensors.reshape(-1).detach().cpu().numpy().astype(np.float64)
+        qd = row[self._qd]
         d = np.zeros(6) if self._prev is None else (qd - self._prev) * self.rate_hz
         self._prev = qd
-        qdd = d if self._lp is None else self._lp(d)
         out = sensors.clone()
+        if self.prep.kind == "parallel":
+            assert self._lp is not None
+            row[self._qdd_np] = d
+            out[..., self._signals_t] = torch.from_numpy(self._lp(row[self._signals])).to(sensors)
+            return out
+        qdd = d if self._lp is None else self._lp(d)
         out[..., self._qdd] = torch.from_numpy(qdd).to(sensors)
         return out

@@ -28,7 +28,16 @@ and torque [N m] apart. The GPs' inputs are rebuilt sample by sample the way the
 data was (:class:`~torch_payload.models.features.InputPreprocessing`, from the checkpoints),
 and the per-sample loop runs on one torch thread with Python's cyclic garbage collector
 paused (:func:`stream`); the latency p50/p99 printed is that loop's, input preprocessing
-included.
+included. Under parallel filtering (``input_preprocessing="parallel"``: every signal, inputs
+and targets, through one causal low-pass) the GPs predict the *filtered* effort and wrench,
+so everything of theirs is scored on the recording through the same filter: the effort per
+joint against the filtered measured effort, beside the raw noise, the filtered noise (raw
+times :meth:`~torch_payload.models.features.InputPreprocessing.noise_gain`) and the R^2
+ceiling that the filtered noise allows; the serial isolation (the filtered measured wrench
+minus the prediction, from the same stream) against the same filter of the exact truth,
+with the baseline's isolation through that filter beside it (``"Newton-Euler, same
+filter"``, like with like); the payload from the serial isolation fitted on the filtered
+recording, whose rows are then in phase with it.
 
 With ``identify=True`` (``live --identify``) the online estimator
 (:func:`torch_payload.usecases.online.run_online`) also runs over the live stream, sample by sample:
@@ -140,10 +149,15 @@ class LiveResult:
         for name, lat in self.latency_ms.items():
             lines.append(f"latency {name}: p50 {lat['p50']:.3f} ms, p99 {lat['p99']:.3f} ms")
         for j, e in enumerate(self.info.get("effort_per_joint", []), start=1):
-            if e["noise_std_Nm"]:
-                lines.append(f"effort joint {j}: RMSE {e['rmse_Nm']:.3f} N m = "
-                             f"{e['rmse_over_noise']:.2f} x its noise {e['noise_std_Nm']:g} N m;"
-                             f" R^2 {e['r2']:.4f} (ceiling {e['r2_ceiling']:.4f})")
+            if not e["noise_std_Nm"]:
+                continue
+            sd, sd_f = e["noise_std_Nm"], e.get("filtered_noise_std_Nm") or e["noise_std_Nm"]
+            filt = ("" if sd_f == sd else
+                    f", {e['rmse_over_filtered_noise']:.2f} x its filtered noise {sd_f:.3g} "
+                    f"N m (target: the filtered effort)")
+            lines.append(f"effort joint {j}: RMSE {e['rmse_Nm']:.3f} N m = "
+                         f"{e['rmse_over_noise']:.2f} x its noise {sd:g} N m{filt};"
+                         f" R^2 {e['r2']:.4f} (ceiling {e['r2_ceiling']:.4f})")
         iso = self.info.get("isolation_rmse", {})
         if iso:
             truth = self.info.get("isolation_truth", "")
@@ -687,12 +701,25 @@ def run_live(
                  inputs=prep.stream(ds.metadata.sample_rate_hz),
                  trajectory_id=ds.frame["trajectory_id"].to_numpy(), variance=True)
     if prep.kind != "recorded":
-        notes.append(f"GP inputs built causally, sample by sample, as in training: qdd from "
-                     f"the backward difference of qd, low-passed at {prep.cutoff_hz} Hz "
-                     "(the baseline gets the recorded qdd)")
+        notes.append(f"GP inputs built causally, sample by sample, as in training: "
+                     f"{prep.describe()} (the baseline gets the recorded signals)")
+    rate = ds.metadata.sample_rate_hz
+    tid = ds.frame["trajectory_id"].to_numpy()
+    # the recording as the GPs see it (parallel filtering: every signal low-passed; the
+    # same values the stream built, tested equal): their isolation, the payload from it
+    # and its truth are on these, in phase with the filtered prediction
+    ds_gp = ds if not prep.filters_targets else Dataset(prep.apply(ds.frame, rate),
+                                                        ds.metadata)
+    if prep.filters_targets:
+        notes.append("parallel filtering: the GPs predict the filtered effort and wrench; "
+                     "the serial isolation is the filtered measured wrench minus that, judged "
+                     "against the same filter of the truth; the payload from it is fitted on "
+                     "the filtered recording; 'Newton-Euler, same filter' is the baseline's "
+                     "isolation through that filter, to compare like with like")
 
     T = ds.tensors()
     Y = _recorded_regressor(ds, urdf_text, frames)
+    Y_gp = Y if ds_gp is ds else _recorded_regressor(ds_gp, urdf_text, frames)
     inflation = _offset_inflation(Y)
     separated = inflation <= OFFSET_MAX_INFLATION
     motion = (f"the motion {'separates' if separated else 'does not separate'} F/T offsets "
@@ -728,19 +755,33 @@ def run_live(
         truth_payload = torch.zeros_like(T["wrench"])
         truth_source = "zero (no payload)"
     gripper_wrench = T["wrench"] - truth_payload
+
+    def filtered(x: torch.Tensor) -> torch.Tensor:
+        """``x: (N, C)`` through the GPs' filter (identity unless parallel)."""
+        if not prep.filters_targets:
+            return x
+        return torch.from_numpy(prep.lowpass(x.numpy(), rate, tid))
+
+    T_gp = ds_gp.tensors()
+    truth_gp = filtered(truth_payload)
+    gripper_gp = T_gp["wrench"] - truth_gp
     metrics = {
-        "effort (serial, 1st model)": _as_metrics(res["serial_effort"], T["effort"]),
-        "wrench (serial)": _as_metrics(res["serial_wrench"].to(gripper_wrench),
-                                       gripper_wrench),
+        "effort (serial, 1st model)": _as_metrics(res["serial_effort"].to(T_gp["effort"]),
+                                                  T_gp["effort"]),
+        "wrench (serial)": _as_metrics(res["serial_wrench"].to(gripper_gp), gripper_gp),
         "wrench (Newton-Euler)": _as_metrics(res["ne_wrench"], gripper_wrench),
-        "isolation (serial)": _as_metrics(res["serial_isolated"].to(truth_payload),
-                                          truth_payload),
+        "isolation (serial)": _as_metrics(res["serial_isolated"].to(truth_gp), truth_gp),
         "isolation (Newton-Euler)": _as_metrics(res["ne_isolated"], truth_payload),
     }
-    per_joint = _effort_per_joint(res["serial_effort"].to(T["effort"]), T["effort"], ds)
+    per_joint = _effort_per_joint(res["serial_effort"].to(T["effort"]), T_gp["effort"], ds,
+                                  noise_gain=prep.noise_gain(rate), raw=T["effort"])
     iso_rmse = {}
-    for name, key in (("serial", "serial_isolated"), ("Newton-Euler", "ne_isolated")):
-        rms = (res[key].to(truth_payload) - truth_payload).pow(2).mean(0).sqrt()
+    iso_pairs = [("serial", res["serial_isolated"], truth_gp),
+                 ("Newton-Euler", res["ne_isolated"], truth_payload)]
+    if prep.filters_targets:
+        iso_pairs.append(("Newton-Euler, same filter", filtered(res["ne_isolated"]), truth_gp))
+    for name, iso_, truth_ in iso_pairs:
+        rms = (iso_.to(truth_) - truth_).pow(2).mean(0).sqrt()
         iso_rmse[name] = {"force_rmse_N": float(rms[:3].norm() / np.sqrt(3)),
                           "torque_rmse_Nm": float(rms[3:].norm() / np.sqrt(3)),
                           "per_axis": rms.tolist()}
@@ -753,7 +794,10 @@ def run_live(
               "payload": payload, "noise": noise, "plant": plant, "plant_seed": plant_seed,
               "samples": len(sensors), "effort_ckpt": str(effort_ckpt), "tare": tare,
               "wrench_ckpt": str(wrench_ckpt), "isolation_rmse": iso_rmse,
-              "isolation_truth": truth_source, "offsets_known": offsets_known,
+              "isolation_truth": truth_source + (", through the GPs' filter for the "
+                                                 "serial route" if prep.filters_targets
+                                                 else ""),
+              "offsets_known": offsets_known,
               "offset_std_inflation": inflation, "offsets_separated_by_motion": separated,
               "unknowns_not_separated_by_motion": unseen,
               "threads": 1, "gc_paused": True, **serial.info,
@@ -784,8 +828,9 @@ def run_live(
 
         for name, key in (("serial", "serial_isolated"), ("Newton-Euler", "ne_isolated")):
             entry: dict[str, Any]
+            ds_k, Y_k = (ds_gp, Y_gp) if key == "serial_isolated" else (ds, Y)
             try:
-                found = payload_from_isolated(res[key], ds, offsets=not offsets_known,
+                found = payload_from_isolated(res[key], ds_k, offsets=not offsets_known,
                                               robot=robot, base_frame=base_frame,
                                               sensor_frame=sensor_frame)
             except IdentificationError as err:
@@ -797,11 +842,12 @@ def run_live(
                 entry.update(identified=True, static=static, notes=list(found.notes))
             entry["offsets"] = "offsets known (tare)" if offsets_known else "offsets estimated"
             # the plain OLS with the offsets estimated again (what live did before), to compare
-            entry["ols_offsets_estimated"] = scored(_ols_payload(res[key], Y, offsets=True))
+            entry["ols_offsets_estimated"] = scored(_ols_payload(res[key], Y_k, offsets=True))
             result.payload_identified[name] = entry
     if identify:
         result.online = _online(ds, res["serial_isolated"], cal_path, robot, frames,
-                                offsets_known=offsets_known, motion_note=unseen_note)
+                                offsets_known=offsets_known, motion_note=unseen_note,
+                                ds_gp=ds_gp)
     from torch_payload.datasets.io import write_atomically
 
     text = json.dumps(result.to_dict(), indent=1).encode()
@@ -810,22 +856,33 @@ def run_live(
     return result
 
 
-def _effort_per_joint(pred: torch.Tensor, measured: torch.Tensor, ds: Dataset
+def _effort_per_joint(pred: torch.Tensor, measured: torch.Tensor, ds: Dataset, *,
+                      noise_gain: float = 1.0, raw: torch.Tensor | None = None
                       ) -> list[dict[str, float | None]]:
-    """Per joint: the effort model's RMSE [N m] and R^2 against the measured effort, beside
-    the recording's effort noise std (its noise model, ``extra["noise"]``) and the R^2
-    that noise allows, :math:`1 - \\sigma^2 / \\mathrm{var}(\\tau)` (a perfect model of the
-    noise-free effort scores that, not 1); ``None`` where the noise is unknown."""
+    r"""Per joint: the effort model's RMSE [N m] and R^2 against what it predicts,
+    ``measured: (N, 6)`` (the measured effort, or its filtered values under parallel
+    filtering), beside the recording's effort noise std :math:`\sigma` (its noise model,
+    ``extra["noise"]``), the noise in ``measured`` :math:`g\sigma` (``noise_gain`` :math:`g`:
+    :meth:`~torch_payload.models.features.InputPreprocessing.noise_gain`, 1 unfiltered) and
+    the R^2 that noise allows, :math:`1 - (g\sigma)^2 / \mathrm{var}(\tau_{measured})` (a
+    perfect model of the noise-free effort scores that, not 1); the ratios of the RMSE to
+    both noises; and, with ``raw: (N, 6)`` (the unfiltered measured effort), the RMSE
+    against it too. ``None`` where the noise is unknown."""
     noise = (ds.metadata.extra.get("noise") or {}).get("effort_std")
     err = (pred - measured).pow(2).mean(0).sqrt()
     var = measured.var(0, correction=0)
     r2 = 1 - (pred - measured).pow(2).mean(0) / var.clamp_min(1e-300)
+    err_raw = None if raw is None else (pred - raw).pow(2).mean(0).sqrt()
     out: list[dict[str, float | None]] = []
     for j in range(measured.shape[1]):
         sd = None if noise is None else float(noise[j])
+        sd_f = None if sd is None else sd * noise_gain
         out.append({"rmse_Nm": float(err[j]), "r2": float(r2[j]), "noise_std_Nm": sd,
                     "rmse_over_noise": None if not sd else float(err[j]) / sd,
-                    "r2_ceiling": None if sd is None else float(1 - sd**2 / var[j])})
+                    "filtered_noise_std_Nm": sd_f,
+                    "rmse_over_filtered_noise": None if not sd_f else float(err[j]) / sd_f,
+                    "r2_ceiling": None if sd_f is None else float(1 - sd_f**2 / var[j]),
+                    "rmse_against_raw_Nm": None if err_raw is None else float(err_raw[j])})
     return out
 
 
@@ -860,12 +917,14 @@ def _training_tare_notes(wrench: Any, tare: str, noise: str) -> list[str]:
 
 
 def _online(ds: Dataset, isolated: torch.Tensor, cal_path: Path, robot: str | None,
-            frames: tuple[str, str], *, offsets_known: bool, motion_note: str
-            ) -> dict[str, Any]:
+            frames: tuple[str, str], *, offsets_known: bool, motion_note: str,
+            ds_gp: Dataset | None = None) -> dict[str, Any]:
     """The online estimator over the live stream: the F/T route with the calibrated gripper,
     and the GP-isolated payload wrench (the wrench column replaced by it, no gripper left to
-    subtract). F/T offsets: known (fixed at zero by :data:`KNOWN_OFFSET_STD`) after a tare,
-    else unknowns (the GPs' own offset is a mean of their training data's)."""
+    subtract; on ``ds_gp``, the recording as the GPs saw it, which parallel filtering
+    low-passed, so that the rows stay in phase with it). F/T offsets: known (fixed at zero
+    by :data:`KNOWN_OFFSET_STD`) after a tare, else unknowns (the GPs' own offset is a mean
+    of their training data's)."""
     from torch_payload.rigid_body.recursive import PHI_PRIOR_STD
     from torch_payload.usecases.online import calibrate, run_online
 
@@ -876,9 +935,10 @@ def _online(ds: Dataset, isolated: torch.Tensor, cal_path: Path, robot: str | No
         kw["prior_std"] = list(PHI_PRIOR_STD) + list(KNOWN_OFFSET_STD)
     cal = calibrate(cal_path, effort=False, **{k: kw[k] for k in ("robot", "base_frame",
                                                                   "sensor_frame")})
-    frame = ds.frame.copy()
+    gp_ds = ds if ds_gp is None else ds_gp
+    frame = gp_ds.frame.copy()
     frame[list(WRENCH_COLUMNS)] = isolated.to(torch.float64).numpy()
-    iso = Dataset(frame, ds.metadata)
+    iso = Dataset(frame, gp_ds.metadata)
     nothing = InertialParameters(torch.zeros(10, dtype=torch.float64))
     runs = {
         "F/T, calibrated gripper subtracted": run_online(ds, calibration=cal, **kw),

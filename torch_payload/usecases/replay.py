@@ -19,8 +19,11 @@ its variance the bounded rank-r float32 form, never below the exact one; a physi
 by the compiled straight-line recursions; one torch thread, Python's garbage collector
 paused), the same effort half as ``live``'s :class:`~torch_payload.usecases.live.LivePredictor`.
 Each call's wall time and thread CPU time are kept (p50/p99). A model built with causal
-inputs (``--data.input_preprocessing causal``) gets them rebuilt sample by sample, as in
-training.
+inputs (``--data.input_preprocessing causal`` or ``parallel``) gets them rebuilt sample by
+sample, as in training; under ``parallel`` (every signal, the efforts too, through one causal
+low-pass) the model predicts the filtered effort, so the isolated torque is the filtered
+measured effort from the same stream minus it, and the payload is fitted on the recording
+filtered the same way.
 
 At the end the payload (mass, first moment, centre of mass and their std) is identified
 from the streamed isolated torques of one trajectory (the longest, or ``trajectory_id``) by
@@ -195,7 +198,8 @@ def stream_efforts(predictor: Any, rows: torch.Tensor, *, input_index: torch.Ten
             recorded values.
 
     Returns:
-        ``mean``, ``var``: ``(N, T)`` stacked per-sample predictions, and the per-call
+        ``mean``, ``var``: ``(N, T)`` stacked per-sample predictions; with ``inputs``,
+        ``built``: ``(N, C)`` the rows as ``inputs`` built them; and the per-call
         times [s]: ``t_wall`` (wall clock) and ``t_cpu`` (the thread's CPU time: the work
         alone; the wall time adds what the machine's other processes take from it).
 
@@ -212,6 +216,7 @@ def stream_efforts(predictor: Any, rows: torch.Tensor, *, input_index: torch.Ten
     variances: list[torch.Tensor] = []
     t_wall: list[float] = []
     t_cpu: list[float] = []
+    built: list[torch.Tensor] = []
     cpu, wall = time.thread_time, time.perf_counter
     with torch.no_grad(), num_threads(1), _gc_paused():
         for i in range(n):
@@ -222,6 +227,7 @@ def stream_efforts(predictor: Any, rows: torch.Tensor, *, input_index: torch.Ten
                 if new[i]:
                     inputs.start()
                 row = inputs(row)
+                built.append(row[0])
             mean, var = predictor(row if idx is None else row[:, idx])
             t1 = wall()
             t_cpu.append(cpu() - c0)
@@ -230,9 +236,12 @@ def stream_efforts(predictor: Any, rows: torch.Tensor, *, input_index: torch.Ten
             variances.append(var[0])
     t = int(getattr(getattr(predictor, "feature_set", None), "num_tasks", 0) or 0)
     empty = torch.zeros(0, t, dtype=torch.float64)
-    return {"mean": torch.stack(means) if means else empty,
-            "var": torch.stack(variances) if variances else empty,
-            "t_wall": t_wall, "t_cpu": t_cpu}
+    out: dict[str, Any] = {"mean": torch.stack(means) if means else empty,
+                           "var": torch.stack(variances) if variances else empty,
+                           "t_wall": t_wall, "t_cpu": t_cpu}
+    if built:
+        out["built"] = torch.stack(built)
+    return out
 
 
 @dataclass
@@ -387,7 +396,8 @@ def replay_recording(
     fs = model.feature_set
     prep = InputPreprocessing.from_dict(
         (getattr(model, "data_summary", None) or {}).get("input_preprocessing"))
-    columns = list(dict.fromkeys([*fs.inputs, *QD_COLUMNS, *QDD_COLUMNS]))
+    # the targets ride in the stream too: parallel filtering low-passes them with the inputs
+    columns = list(dict.fromkeys([*fs.inputs, *QD_COLUMNS, *QDD_COLUMNS, *fs.targets]))
     rows = torch.from_numpy(frame[columns].to_numpy(np.float64, copy=True))
     index = torch.tensor([columns.index(c) for c in fs.inputs])
     predictor = EffortStreamPredictor(model.gp, rank=rank)
@@ -395,13 +405,18 @@ def replay_recording(
                          inputs=prep.stream(ds.metadata.sample_rate_hz, columns))
     mean, var = res["mean"], res["var"]
     measured = torch.from_numpy(frame[list(fs.targets)].to_numpy(np.float64, copy=True))
+    if prep.filters_targets:  # the same filtered measurement the stream built
+        measured = res["built"][:, [columns.index(c) for c in fs.targets]].to(measured)
     isolated = measured - mean
     std = var.clamp_min(0).sqrt()
 
     notes: list[str] = []
     if prep.kind != "recorded":
-        notes.append(f"inputs built causally, sample by sample, as in training: qdd from the "
-                     f"backward difference of qd, low-passed at {prep.cutoff_hz} Hz")
+        notes.append(f"inputs built causally, sample by sample, as in training: "
+                     f"{prep.describe()}")
+    if prep.filters_targets:
+        notes.append("the model predicts the filtered effort: RMSE, R^2 and the isolated "
+                     "torques are against the measured effort through the same filter")
     if ds.metadata.phi_payload is not None:
         notes.append("the recording holds a payload: RMSE and R^2 measure the payload's "
                      "torques with the model's error, not the model alone")
@@ -426,13 +441,16 @@ def replay_recording(
         # the streamed torques; the model's exact calibrated variance (batch, once the run
         # is over), not the deployed bound, which at rank r << M over-reports
         x_all = rows[:, index]
+        data_fit = ds
         if prep.kind != "recorded":
             built = prep.apply(frame, ds.metadata.sample_rate_hz)
             x_all = torch.from_numpy(built[list(fs.inputs)].to_numpy(np.float64, copy=True))
+            if prep.filters_targets:  # rows and efforts in phase with the filtered model
+                data_fit = Dataset(built, ds.metadata)
         with torch.no_grad():
             _, var_exact = model.predict(x_all)
         try:
-            iso = isolate_payload(ds, model, chain, cutoff_hz=cutoff_hz, gain_std=gstd,
+            iso = isolate_payload(data_fit, model, chain, cutoff_hz=cutoff_hz, gain_std=gstd,
                                   trajectory_id=trajectory_id, predicted=(mean, var_exact))
         except ValueError as exc:  # a trajectory too short for the filter's edges
             payload = {"identified": False, "reason": " ".join(str(exc).split())}

@@ -167,6 +167,27 @@ def test_serial_predictor_from_checkpoints(
         SerialPredictor.from_checkpoints(effort.with_name("missing.ckpt"), wrench)
 
 
+def test_serial_predictor_knows_and_checks_how_its_inputs_were_built(
+        checkpoints: dict[str, Path], tmp_path: Path) -> None:
+    """The checkpoints' input preprocessing travels with the serial predictor (and into an
+    exported file); two models whose inputs were built differently are refused."""
+    from torch_payload.lightning.modules import CHECKPOINT_KEY
+    from torch_payload.models.features import InputPreprocessing
+
+    effort, wrench = checkpoints["effort"], checkpoints["wrench"]
+    serial = SerialPredictor.from_checkpoints(effort, wrench)
+    assert serial.input_preprocessing == InputPreprocessing().to_dict()  # as recorded
+    ckpt = torch.load(wrench, map_location="cpu", weights_only=False)
+    ckpt[CHECKPOINT_KEY]["data"] = {**(ckpt[CHECKPOINT_KEY].get("data") or {}),
+                                    "input_preprocessing": InputPreprocessing(
+                                        "parallel", 10.0, 4).to_dict()}
+    other = tmp_path / "wrench_parallel.ckpt"
+    torch.save(ckpt, other)
+    with pytest.raises(CheckpointError, match=r"inputs were built differently.*"
+                                              r"--data.input_preprocessing"):
+        SerialPredictor.from_checkpoints(effort, other)
+
+
 def test_fit_and_validate_without_validation_data_are_refused(
     make_trainer: Callable[..., pl.Trainer], checkpoints: dict[str, Path], live_path: Path
 ) -> None:

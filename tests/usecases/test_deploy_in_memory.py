@@ -118,3 +118,23 @@ def test_one_gp_in_memory(serial: SerialPredictor) -> None:
         deploy_gp(gp, rank=11)
     with pytest.raises(ValueError, match="expected"):
         low(x[:, :5])
+
+
+def test_the_file_records_how_the_inputs_are_built(serial: SerialPredictor,
+                                                   tmp_path: Path) -> None:
+    """A model trained on preprocessed inputs (``--data.input_preprocessing``) needs them
+    built the same way when deployed: the record says how, the loaded predictor tells."""
+    from torch_payload.models.features import InputPreprocessing
+
+    prep = InputPreprocessing("parallel", 10.0, 4).to_dict()
+    before = serial.input_preprocessing
+    try:
+        serial.input_preprocessing = prep
+        loaded = load_predictor(export_serial(serial, tmp_path / "p.pt", rank=4))
+        assert loaded.input_preprocessing == prep == loaded.metadata["input_preprocessing"]
+        assert InputPreprocessing.from_dict(loaded.input_preprocessing).kind == "parallel"
+        assert deploy_serial(serial, rank=4).input_preprocessing == prep
+    finally:
+        serial.input_preprocessing = before
+    assert load_predictor(export_serial(serial, tmp_path / "q.pt", rank=4)
+                          ).input_preprocessing is None  # not from checkpoints: not known

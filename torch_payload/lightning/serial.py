@@ -140,8 +140,19 @@ def load_serial_predictor(
     mode); see :func:`load_models` for what is refused. Predict with its
     :meth:`~torch_payload.models.SerialPredictor.predict_frame` or call it on
     ``sensors: (*batch, 30)``."""
+    from torch_payload.models.features import InputPreprocessing
+
     effort, wrench = load_models(effort_checkpoint, wrench_checkpoint)
-    return SerialPredictor(effort.gp, wrench.gp, columns=columns).eval()
+    preps = [InputPreprocessing.from_dict((m.data_summary or {}).get("input_preprocessing"))
+             for m in (effort, wrench)]
+    if preps[0] != preps[1]:
+        raise CheckpointError(
+            f"effort_checkpoint, wrench_checkpoint: the models' inputs were built differently "
+            f"({preps[0].to_dict()} and {preps[1].to_dict()}); in series they read the same "
+            "sample: fit both with the same --data.input_preprocessing")
+    serial = SerialPredictor(effort.gp, wrench.gp, columns=columns).eval()
+    serial.input_preprocessing = preps[0].to_dict()
+    return serial
 
 
 class SerialModule(pl.LightningModule):

@@ -259,7 +259,7 @@ class DeployedPredictor:
     Attributes:
         module: the TorchScript module (``torch.jit.load`` of the file).
         metadata: the file's record (``columns``, ``effort`` / ``wrench`` feature sets and
-            ranks, ``units``, ``frame``, versions).
+            ranks, ``units``, ``frame``, ``input_preprocessing``, versions).
         columns: the column order of ``sensors``.
     """
 
@@ -267,6 +267,10 @@ class DeployedPredictor:
         self.module = module
         self.metadata = metadata
         self.columns: tuple[str, ...] = tuple(metadata["columns"])
+        #: how the models' inputs are built from a recording (the record's
+        #: ``input_preprocessing``: ``kind``, ``cutoff_hz``, ``order``), None where the file
+        #: does not say (written before it was recorded, or not from checkpoints)
+        self.input_preprocessing: dict[str, Any] | None = metadata.get("input_preprocessing")
 
     @torch.no_grad()
     def __call__(self, sensors: torch.Tensor, *, variance: bool = True) -> WrenchPrediction:
@@ -568,6 +572,10 @@ def _record(serial: "SerialPredictor", fasts: list[FastSVGP], variances: list[_V
         "single_thread_max_rows": SINGLE_THREAD_MAX_ROWS,
         "effort": models["effort"],
         "wrench": models["wrench"],
+        # the sensors the models expect: their inputs built from the recording so (a caller
+        # that streams raw samples must build them: InputPreprocessing.stream); None where
+        # the predictor was not read from checkpoints that say
+        "input_preprocessing": getattr(serial, "input_preprocessing", None),
         "torch": torch.__version__,
         "torch_payload": torch_payload.__version__,
     }

@@ -147,6 +147,10 @@ class SerialPredictor(nn.Module):
                 f"wrench_model: expected targets {WRENCH_COLUMNS}, got {list(fw.targets)}"
             )
         self.columns = tuple(columns)
+        #: how the models' input values were built from a recording
+        #: (:meth:`InputPreprocessing.to_dict <torch_payload.models.InputPreprocessing.
+        #: to_dict>`), where known (:meth:`from_checkpoints` reads it; the export records it)
+        self.input_preprocessing: dict[str, Any] | None = None
         # fast(): the predictor over the models' fast paths, keyed by their identities
         self._fast_serial: tuple[tuple[int, ...], SerialPredictor] | None = None
         self.effort_model = effort_model

@@ -165,10 +165,13 @@ def train_svgp(
     eval_every: int,
     batch_size: int = BATCH_SIZE,
     lr: float = LEARNING_RATE,
+    ngd_lr: float | None = None,
     seed: int = 0,
 ) -> list[dict[str, Any]]:
     """Adam on the mini-batch ELBO of an initialised ``gp``; ``evaluate`` every
-    ``eval_every`` steps (and at the end) with the clocks stopped.
+    ``eval_every`` steps (and at the end) with the clocks stopped. With ``ngd_lr`` (a
+    natural-gradient ``gp``): NGD of that step on q(u) and Adam on the rest, as
+    ``GPModule(variational="natural")`` trains.
 
     Args:
         x: ``(N, D)``, y: ``(N, T)`` training rows, physical units.
@@ -181,7 +184,13 @@ def train_svgp(
     assert ys is not None
     n = xs.shape[0]
     batch_size = min(batch_size, n)
-    opt = torch.optim.Adam(gp.parameters(), lr=lr)
+    import gpytorch
+
+    svgp = gp.svgp
+    opts: list[torch.optim.Optimizer] = (
+        [torch.optim.Adam(gp.parameters(), lr=lr)] if ngd_lr is None else
+        [gpytorch.optim.NGD(svgp.variational_parameters(), num_data=n, lr=ngd_lr),
+         torch.optim.Adam(svgp.hyperparameters(), lr=lr)])
     g = torch.Generator().manual_seed(seed)
     order, pos = torch.randperm(n, generator=g), 0
     trace: list[dict[str, Any]] = []
@@ -190,61 +199,6 @@ def train_svgp(
     for step in range(1, steps + 1):
         c0, w0 = time.process_time(), time.perf_counter()
         if pos + batch_size > n:  # a new epoch: reshuffle (the last partial batch is dropped)
-            order, pos = torch.randperm(n, generator=g), 0
-        idx = order[pos : pos + batch_size]
-        pos += batch_size
-        opt.zero_grad(set_to_none=True)
-        loss = -gp.svgp.elbo(xs[idx], ys[idx], n)
-        loss.backward()
-        opt.step()
-        cpu += time.process_time() - c0
-        wall += time.perf_counter() - w0
-        if step % eval_every == 0 or step == steps:
-            with torch.no_grad():
-                record = {"step": step, "cpu_s": cpu, "wall_s": wall,
-                          "elbo": -float(loss.detach()), **evaluate(gp)}
-            trace.append(record)
-            print(f"  ours step {step:5d}  cpu {cpu:7.1f} s  held-out RMSE {record['rmse']:.4f}"
-                  f"  R^2 {record['r2']:.4f}", flush=True)
-            gp.train()
-    return trace
-
-
-def train_natural(
-    gp: GPPredictor,
-    x: torch.Tensor,
-    y: torch.Tensor,
-    *,
-    steps: int,
-    evaluate: Callable[[GPPredictor], dict[str, Any]],
-    eval_every: int,
-    batch_size: int = BATCH_SIZE,
-    lr: float = LEARNING_RATE,
-    ngd_lr: float = 0.1,
-    seed: int = 0,
-) -> list[dict[str, Any]]:
-    """``GPModule(variational="natural")``'s recipe without Lightning's loop: NGD (step
-    ``ngd_lr``) on q(u) and Adam (``lr``) on the kernel, mean, noise and inducing
-    locations, on the mini-batch ELBO of a natural-gradient ``gp``; otherwise as
-    :func:`train_svgp` (evaluations with the clocks stopped)."""
-    import gpytorch
-
-    xs, ys = gp.standardize(x, y)
-    assert ys is not None
-    svgp = gp.svgp
-    n = xs.shape[0]
-    batch_size = min(batch_size, n)
-    opts: list[torch.optim.Optimizer] = [
-        gpytorch.optim.NGD(svgp.variational_parameters(), num_data=n, lr=ngd_lr),
-        torch.optim.Adam(svgp.hyperparameters(), lr=lr)]
-    g = torch.Generator().manual_seed(seed)
-    order, pos = torch.randperm(n, generator=g), 0
-    trace: list[dict[str, Any]] = []
-    cpu = wall = 0.0
-    gp.train()
-    for step in range(1, steps + 1):
-        c0, w0 = time.process_time(), time.perf_counter()
-        if pos + batch_size > n:
             order, pos = torch.randperm(n, generator=g), 0
         idx = order[pos : pos + batch_size]
         pos += batch_size
@@ -257,7 +211,8 @@ def train_natural(
         cpu += time.process_time() - c0
         wall += time.perf_counter() - w0
         if step % eval_every == 0 or step == steps:
-            svgp.base_strategy._clear_cache()  # q(u) memoised before the last NGD step
+            if ngd_lr is not None:
+                svgp.base_strategy._clear_cache()  # q(u) memoised before the last NGD step
             with torch.no_grad():
                 record = {"step": step, "cpu_s": cpu, "wall_s": wall,
                           "elbo": -float(loss.detach()), **evaluate(gp)}
@@ -447,8 +402,8 @@ def compare_with_gpy(args: argparse.Namespace) -> dict[str, Any]:
                            eval_every=args.eval_every, seed=args.seed)
         how = "Adam, mini-batch ELBO"
     elif args.recipe == "natural":
-        trace = train_natural(gp, x, y, steps=args.steps, evaluate=evaluate,
-                              eval_every=args.eval_every, ngd_lr=args.ngd_lr, seed=args.seed)
+        trace = train_svgp(gp, x, y, steps=args.steps, evaluate=evaluate,
+                           eval_every=args.eval_every, ngd_lr=args.ngd_lr, seed=args.seed)
         how = (f"NGD (step {args.ngd_lr}) on q(u), Adam on the rest, mini-batch ELBO (GPModule "
                "variational='natural')")
     else:

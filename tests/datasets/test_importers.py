@@ -282,8 +282,10 @@ def test_rtde_import_without_rests_is_lossless(truth: dict[str, Truth], tmp_path
         np.testing.assert_allclose(ds[name].frame[cols].to_numpy(), rows[cols].to_numpy(),
                                    rtol=1e-13, atol=1e-13)
     for source in ("wrench", "effort"):
+        # (the import read currents with given constants: the gains' uncertainty would
+        # refuse the effort route; the estimates are what is compared here)
         got = identify_payload(ds["payload"], calibration=ds["calibration"], robot=URDF,
-                               source=source, filtering="signals")
+                               source=source, filtering="signals", allow_uncertain_gains=True)
         want = identify_payload(direct["payload"], calibration=direct["calibration"],
                                 robot=URDF, source=source, filtering="signals")
         torch.testing.assert_close(got.parameters.phi, want.parameters.phi, rtol=1e-8,

@@ -113,8 +113,11 @@ def test_estimators_do_not_read_the_plants_truth(tmp_path: Path) -> None:
         return Dataset(ds.frame, clean)
 
     for source in ("wrench", "effort"):
-        with_truth = identify_payload(pay, calibration=cal, source=source)
-        without = identify_payload(scrub(pay), calibration=scrub(cal), source=source)
+        # (a perturbed unit's efforts are currents times constants 10 % uncertain: the
+        # estimate is what is compared, also where the route would refuse it)
+        kw = {"allow_uncertain_gains": True} if source == "effort" else {}
+        with_truth = identify_payload(pay, calibration=cal, source=source, **kw)
+        without = identify_payload(scrub(pay), calibration=scrub(cal), source=source, **kw)
         assert torch.equal(with_truth.parameters.phi, without.parameters.phi)
         assert without.truth is None and with_truth.truth is not None
 

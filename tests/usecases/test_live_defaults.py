@@ -21,8 +21,8 @@ from torch_payload.models.export import VARIANCE_RTOL
 from torch_payload.sim import GenerationConfig, default_urdf_path, generate_dataset
 from torch_payload.usecases.live import (
     KNOWN_OFFSET_STD,
+    FastPrior,
     LivePredictor,
-    _FastPrior,
     _training_tare_notes,
     stream,
     unseparated_unknowns,
@@ -103,14 +103,14 @@ def test_the_fast_path_mean_is_the_exact_one_and_its_std_never_below(
 
 
 def test_the_compiled_prior_equals_the_prior_module(models: dict[str, Any]) -> None:
-    """_FastPrior (FastChain's straight-line code of the calibrated chain) against
+    """FastPrior (FastChain's straight-line code of the calibrated chain) against
     RigidBodyPrior.forward, one row and a batch; both float64 physics, so 1e-9."""
     for path, cls in zip(models["rigid_body_calibrated"], (EffortGP, WrenchGP), strict=True):
         gp = cls.load_from_checkpoint(str(path)).gp
         assert gp.prior is not None
         x = _sensors(models["root"], 50)[:, [SENSOR_COLUMNS.index(c)
                                              for c in gp.feature_set.inputs]]
-        fast = _FastPrior(gp.prior)
+        fast = FastPrior(gp.prior)
         with torch.no_grad():
             want = gp.prior(x).numpy()
         np.testing.assert_allclose(fast(x.numpy()), want, rtol=1e-9, atol=1e-9)

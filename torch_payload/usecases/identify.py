@@ -114,8 +114,8 @@ from torch_payload.usecases._inputs import (
 #: what the F/T route calls for the sensor frame's motion of a recording
 _Kinematics = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], SensorState]
 
-__all__ = ["Damping", "Identified", "correlation_lags", "identify_payload", "parameter_errors",
-           "preprocess"]
+__all__ = ["Damping", "Identified", "correlation_lags", "gain_std_default", "identify_payload",
+           "parameter_errors", "preprocess"]
 
 SOURCES = ("wrench", "effort")
 METHODS = ("ols", "tls", "consistent")
@@ -467,7 +467,7 @@ def identify_payload(
     else:
         assert sig_cal is not None
         dyn = _robot_dynamics(text, base_frame, sensor_frame)
-        gstd = torch.full((6,), _gain_std_default(ds) if gain_std is None else float(gain_std),
+        gstd = torch.full((6,), gain_std_default(ds) if gain_std is None else float(gain_std),
                           dtype=torch.float64)
         calibrated = {}
         if ref_ds is not None:
@@ -1530,7 +1530,7 @@ def _refuse_uncertain_gains(res: IdentificationResult, calibrated: dict[str, Any
         "constants were measured, or --allow-uncertain-gains for this estimate anyway")
 
 
-def _gain_std_default(ds: Dataset) -> float:
+def gain_std_default(ds: Dataset) -> float:
     """:data:`DEFAULT_GAIN_STD` when the efforts were imported as currents times given
     constants, the smaller :data:`~torch_payload.datasets.importers.gains.
     CONTROLLER_GAIN_STD` with the controller's own fitted constants, 0 for efforts

@@ -95,6 +95,7 @@ __all__ = [
     "KNOWN_OFFSET_STD",
     "PARAMETER_NAMES",
     "TARES",
+    "FastPrior",
     "LivePredictor",
     "LiveResult",
     "check_models",
@@ -382,7 +383,7 @@ def deployed_predictor(effort_gp: Any, wrench_gp: Any, *, rank: int = DEFAULT_RA
     return deploy_serial(SerialPredictor(effort_gp, wrench_gp), rank=min(rank, m))
 
 
-class _FastPrior:
+class FastPrior:
     r"""A :class:`~torch_payload.models.prior.RigidBodyPrior`'s mean by the compiled
     straight-line recursions (:class:`~torch_payload.kinematics.compiled.FastChain` of the
     prior's own, calibrated, chain numbers): per row ``x: (B, D)`` -> ``(B, T)`` float64,
@@ -436,7 +437,7 @@ class LivePredictor:
     """The serial predictor that ``live`` runs per sample: each GP's part as the
     deployable file's TorchScript (:func:`deployed_predictor` of the models without their
     physics prior: kernel row, mean, bounded rank-``rank`` float32 variance), the physics
-    prior by :class:`_FastPrior` (the same model, compiled straight-line code) added to
+    prior by :class:`FastPrior` (the same model, compiled straight-line code) added to
     each mean, in series as :meth:`SerialPredictor.forward
     <torch_payload.models.SerialPredictor.forward>` (the wrench model reads the predicted
     efforts, prior included).
@@ -459,7 +460,7 @@ class LivePredictor:
 
         bare, priors = [], []
         for gp in (effort_gp, wrench_gp):
-            priors.append(None if gp.prior is None else _FastPrior(gp.prior))
+            priors.append(None if gp.prior is None else FastPrior(gp.prior))
             if gp.prior is not None:
                 gp = copy.deepcopy(gp)
                 gp.prior = None

@@ -106,7 +106,7 @@ class EffortStreamPredictor:
 
     def __init__(self, gp: Any, *, rank: int | None = DEFAULT_RANK) -> None:
         from torch_payload.models.export import deploy_gp
-        from torch_payload.usecases.live import _FastPrior
+        from torch_payload.usecases.live import FastPrior
 
         m = int(gp.svgp.num_inducing)
         bare = gp
@@ -116,7 +116,7 @@ class EffortStreamPredictor:
         rank = None if rank is None else min(rank, m)
         self.deployed = deploy_gp(bare, rank=rank, name="--effort")
         self._module = self.deployed.module
-        self._prior = None if gp.prior is None else _FastPrior(gp.prior)
+        self._prior = None if gp.prior is None else FastPrior(gp.prior)
         self.feature_set = gp.feature_set
         #: what runs, for the records
         self.info = {"predictor": "deployed TorchScript GP (models.export.deploy_gp)"
@@ -380,7 +380,7 @@ def replay_recording(
     """
     from torch_payload.lightning import EffortGP
     from torch_payload.usecases.effort_isolation import isolate_payload
-    from torch_payload.usecases.identify import _gain_std_default
+    from torch_payload.usecases.identify import gain_std_default
 
     if gain_std is not None and not (np.isfinite(gain_std) and gain_std >= 0):
         raise ValueError(f"--gain-std: expected a relative std >= 0, got {gain_std}")
@@ -432,7 +432,7 @@ def replay_recording(
             "isolated_rms_Nm": float(isolated[:, j].square().mean().sqrt()),
         }
 
-    gstd = _gain_std_default(ds) if gain_std is None else float(gain_std)
+    gstd = gain_std_default(ds) if gain_std is None else float(gain_std)
     payload: dict[str, Any]
     if list(fs.targets) != list(EFFORT_COLUMNS):
         payload = {"identified": False, "reason": f"the model predicts {list(fs.targets)}, "

@@ -508,9 +508,9 @@ def run_online(
     # residual variance; never below the weights' own scale
     std *= np.sqrt(np.fmax(np.nan_to_num(chi2, nan=1.0), 1.0))[:, None]
     if source == "effort":
-        from torch_payload.usecases.identify import _gain_std_default
+        from torch_payload.usecases.identify import gain_std_default
 
-        gs = _gain_std_default(datasets[0]) if gain_std is None else float(gain_std)
+        gs = gain_std_default(datasets[0]) if gain_std is None else float(gain_std)
         if gs > 0:
             assert cal is not None and cal.friction_std is not None and ns is not None
             fr_std = [v * fr_scale for v in cal.friction_std]

@@ -812,10 +812,10 @@ def _noise_model(ds: Dataset) -> tuple[torch.Tensor, float, float, str]:
 
 
 def _lowpass_parts(x: torch.Tensor, sig: Signals, cutoff_hz: float | None) -> torch.Tensor:
+    """``x`` low-passed per trajectory of ``sig`` (identity without a cut-off)."""
     if cutoff_hz is None:
         return x
-    parts = torch.split(x, list(sig.lengths))
-    return torch.cat([lowpass(part, sig.rate_hz, cutoff_hz) for part in parts])
+    return lowpass_segments(x, sig.rate_hz, cutoff_hz, lengths=sig.lengths or None)
 
 
 def _expected_residual(ds: Dataset, kin: _Kinematics, sig: Signals, phi: torch.Tensor,

@@ -147,22 +147,6 @@ def test_refusals(tiny_path: Path, make_trainer: Callable[..., pl.Trainer]) -> N
         make_trainer(max_steps=1).fit(EffortGP(num_inducing=4), datamodule=dm)
 
 
-def _effort_only(src: Path, dst: Path) -> Path:
-    """``src`` as a joint-currents-only import writes it: wrench zeros, ``wrench_source``
-    saying there was none (``import --no-wrench``)."""
-    import dataclasses
-
-    from torch_payload.datasets import WRENCH_COLUMNS, write_dataset
-
-    ds = read_dataset(src)
-    frame = ds.frame.copy()
-    frame[list(WRENCH_COLUMNS)] = 0.0
-    meta = dataclasses.replace(ds.metadata, extra={**ds.metadata.extra,
-                                                   "wrench_source": "none (--no-wrench)"})
-    write_dataset(frame, meta, dst)
-    return dst
-
-
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_file_split_keeps_each_file_whole(tiny_path: Path, live_path: Path, tmp_path: Path,
                                           seed: int) -> None:
@@ -184,10 +168,10 @@ def test_file_split_keeps_each_file_whole(tiny_path: Path, live_path: Path, tmp_
 
 
 def test_effort_only_files_serve_an_effort_model_and_refuse_a_wrench_one(
-        tiny_path: Path, tmp_path: Path) -> None:
+        tiny_path: Path, tmp_path: Path, effort_only: Callable[[Path, Path], Path]) -> None:
     from torch_payload.datasets import DatasetError
 
-    path = _effort_only(tiny_path, tmp_path / "effort_only.parquet")
+    path = effort_only(tiny_path, tmp_path / "effort_only.parquet")
     dm = _dm(str(path))
     x, y = dm.train_arrays()
     assert y.shape[1] == 6 and bool(torch.isfinite(x).all()) and float(y.abs().max()) > 0

@@ -11,17 +11,17 @@ joint-torque regressor. It reads no real-robot recording: it makes its own data.
 
 from __future__ import annotations
 
-import dataclasses
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 import torch
 
-from torch_payload.datasets import WRENCH_COLUMNS, read_dataset, write_dataset
+from torch_payload.datasets import read_dataset
 from torch_payload.lightning import EffortGP, PayloadDataModule
 from torch_payload.models import RigidBodyPrior, resolve_features
 from torch_payload.signal import lowpass
-from torch_payload.sim import GenerationConfig, generate_dataset
+from torch_payload.sim import GenerationConfig
 
 from .conftest import quiet_trainer
 
@@ -33,31 +33,17 @@ PLANT = {"plant": "perturbed", "plant_seed": 2, "plant_without": ("motor_gain", 
 BOX = "box:mass=1.5,size=0.1x0.1x0.1"
 
 
-def _effort_only(cfg: GenerationConfig, path: Path) -> Path:
-    """Simulate ``cfg`` and write it as a joint-currents import would: wrench zeros, the
-    metadata saying it had none."""
-    raw = path.with_suffix(".raw.parquet")
-    generate_dataset(cfg, raw, progress=False)
-    ds = read_dataset(raw)
-    frame = ds.frame.copy()
-    frame[list(WRENCH_COLUMNS)] = 0.0
-    meta = dataclasses.replace(ds.metadata, extra={**ds.metadata.extra,
-                                                   "wrench_source": "none (--no-wrench)"})
-    write_dataset(frame, meta, path)
-    raw.unlink()
-    return path
-
-
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+def runs(tmp_path_factory: pytest.TempPathFactory,
+         effort_only: Callable[[GenerationConfig, Path], Path]) -> dict[str, Path]:
     """Three robot-alone runs (seeds 1-3) and the loaded twin of run 3, 8 s each."""
     d = tmp_path_factory.mktemp("effort_only")
     out = {}
     for seed in (1, 2, 3):
-        out[f"alone{seed}"] = _effort_only(GenerationConfig(
+        out[f"alone{seed}"] = effort_only(GenerationConfig(
             dataset="excitation", trajectories=1, seed=seed, noise="realistic",
             excitation_duration=8.0, **PLANT), d / f"alone{seed}.parquet")  # type: ignore[arg-type]
-    out["loaded3"] = _effort_only(GenerationConfig(
+    out["loaded3"] = effort_only(GenerationConfig(
         dataset="excitation", trajectories=1, seed=3, noise="realistic", payload=BOX,
         excitation_duration=8.0, **PLANT), d / "loaded3.parquet")  # type: ignore[arg-type]
     return out

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -21,15 +22,13 @@ import pytest
 import torch
 
 from torch_payload.datasets import (
-    WRENCH_COLUMNS,
     Dataset,
     read_dataset,
     robot_hash,
-    write_dataset,
 )
 from torch_payload.lightning import EffortGP, PayloadDataModule
 from torch_payload.models.export import VARIANCE_RTOL
-from torch_payload.sim import GenerationConfig, generate_dataset
+from torch_payload.sim import GenerationConfig
 from torch_payload.usecases.replay import (
     REPLAY_JSON,
     STREAM_PARQUET,
@@ -43,27 +42,15 @@ PLANT = {"plant": "perturbed", "plant_seed": 2, "plant_without": ("motor_gain", 
 BOX = "box:mass=1.5,size=0.1x0.1x0.1"
 
 
-def _effort_only(cfg: GenerationConfig, path: Path) -> Path:
-    raw = path.with_suffix(".raw.parquet")
-    generate_dataset(cfg, raw, progress=False)
-    ds = read_dataset(raw)
-    frame = ds.frame.copy()
-    frame[list(WRENCH_COLUMNS)] = 0.0
-    meta = dataclasses.replace(ds.metadata, extra={**ds.metadata.extra,
-                                                   "wrench_source": "none (--no-wrench)"})
-    write_dataset(frame, meta, path)
-    raw.unlink()
-    return path
-
-
 @pytest.fixture(scope="module")
-def setup(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+def setup(tmp_path_factory: pytest.TempPathFactory,
+          effort_only: Callable[[GenerationConfig, Path], Path]) -> dict[str, Any]:
     d = tmp_path_factory.mktemp("replay")
     runs: dict[str, Path] = {}
     for name, seed, payload in (("a1", 1, None), ("a2", 2, None), ("a3", 3, None),
                                 ("a4", 4, None), ("l4", 4, BOX)):
         kw = {} if payload is None else {"payload": payload}
-        runs[name] = _effort_only(GenerationConfig(
+        runs[name] = effort_only(GenerationConfig(
             dataset="excitation", trajectories=1, seed=seed, noise="realistic",
             excitation_duration=8.0, **PLANT, **kw), d / f"{name}.parquet")  # type: ignore[arg-type]
     pl.seed_everything(0, verbose=False)

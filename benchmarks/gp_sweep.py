@@ -103,7 +103,9 @@ def _scores(
     return out
 
 
-def sweep_dataset(kind: str, args: argparse.Namespace) -> dict[str, Any]:
+def sweep_dataset(kind: str, args: argparse.Namespace,
+                  save: Any = None) -> dict[str, Any]:
+    """One dataset's sweep; ``save(partial)`` after every model (a crash keeps what ran)."""
     paths = {role: ensure_dataset(args.data_dir, kind, n, seed) for role, n, seed in (
         ("train", args.trajectories, 0), ("new", args.live_trajectories, 1),
         ("selection", args.val_trajectories, 2))}
@@ -155,6 +157,8 @@ def sweep_dataset(kind: str, args: argparse.Namespace) -> dict[str, Any]:
                    "checkpoint": str(ckpt.relative_to(REPO)) if ckpt.is_relative_to(REPO)
                    else str(ckpt)}
             rows.append(row)
+            if save is not None:
+                save({"dataset": kind, "models": rows, "serial": None})
             r2_sel = row["selection_trajectories"]["r2"]
             if model_kind not in best or r2_sel > best[model_kind][0]:
                 best[model_kind] = (r2_sel, ckpt, k)
@@ -316,6 +320,8 @@ def main() -> None:
     p.add_argument("--data-dir", type=Path, default=REPO / "data")
     p.add_argument("--checkpoint-dir", type=Path, default=REPO / "lightning_logs" / "gp_sweep")
     p.add_argument("--no-readme", action="store_true", help="do not update the README")
+    p.add_argument("--name", default="gp_sweep",
+                   help="results/NAME.json and the README block NAME (default gp_sweep)")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     logging.getLogger("lightning.pytorch").setLevel(logging.WARNING)
@@ -324,18 +330,28 @@ def main() -> None:
     warnings.filterwarnings("ignore", ".*treespec, LeafSpec.*")
     pl.seed_everything(args.seed, verbose=False)
     t0 = time.perf_counter()
-    datasets = [sweep_dataset(kind, args) for kind in args.datasets]
-    result = {"plant": "nominal", "noise": "none", "payload": "none",
-              "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
+    args_record = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}
+    datasets: list[dict[str, Any]] = []
+
+    def save(partial: dict[str, Any]) -> None:
+        # Written after every model, marked incomplete: hours of training survive a crash.
+        write_result(args.name, {"complete": False, "args": args_record,
+                                 "wall_s": time.perf_counter() - t0,
+                                 "datasets": [*datasets, partial]})
+
+    for kind in args.datasets:
+        datasets.append(sweep_dataset(kind, args, save))
+    result = {"complete": True,"plant": "nominal", "noise": "none", "payload": "none",
+              "args": args_record,
               "protocols": {"shuffled_row_test": PayloadDataModule(split="shuffled_rows").protocol,
                             "new_trajectories": "new trajectories (seed 1), none seen in"
                             " training: the study's live test"},
               "wall_s": time.perf_counter() - t0, "datasets": datasets}
-    print(write_result("gp_sweep", result))
+    print(write_result(args.name, result))
     text = markdown(result)
     print(text)
     if not args.no_readme:
-        print(update_readme("gp_sweep", text))
+        print(update_readme(args.name, text))
 
 
 if __name__ == "__main__":

@@ -320,6 +320,84 @@ def test_calibrate_recovers_a_units_friction_rotor_inertia_and_gripper() -> None
     assert prior.calibration is out
 
 
+def test_filtered_calibration_is_exact_on_an_exact_model() -> None:
+    """Rows low-passed in parallel (``lengths``, ``rate_hz``): every column and the targets
+    filtered alike, so a model that explains the rows exactly still does; the unit's numbers
+    come back as from the unfiltered rows, and the record names the filter."""
+    fs = resolve_features(PHYSICS)
+    unit = RigidBodyPrior(fs, URDF)
+    with torch.no_grad():
+        unit.friction.mul_(1.3)
+        unit.rotor_inertia.add_(0.02)
+        unit.coulomb_velocity.fill_(3e-3)
+        unit.phi_gripper.mul_(1.05)
+    x = _states((3000,), seed=3)
+    x[:500, 6:12] *= 1e-2
+    y = unit(x)
+    prior = RigidBodyPrior(fs, URDF)
+    # the last segment is shorter than the filter's padding: left out
+    out = prior.calibrate(x, y, lengths=[1400, 1590, 10], rate_hz=100.0, cutoff_hz=10.0)
+    assert out["filter"] == {"rows": 2990, "segments": 2, "segments_left_out": 1,
+                             "rate_hz": 100.0, "cutoff_hz": 10.0, "zero_phase": True}
+    for name in ("friction", "rotor_inertia", "phi_gripper"):
+        torch.testing.assert_close(getattr(prior, name), getattr(unit, name), rtol=1e-6,
+                                   atol=1e-8)
+    assert prior.calibrate(x, y)["filter"] is None
+
+
+@pytest.mark.parametrize(("lengths", "rate", "match"), [
+    ([100, 100], 100.0, "lengths: expected segment lengths adding up to the 300 rows"),
+    ([300], None, "rate_hz: expected the rows' sample rate"),
+    ([300], 0.0, "rate_hz: expected the rows' sample rate"),
+    ([15] * 20, 100.0, "lengths: expected segments longer than the low-pass padding"),
+])
+def test_filtered_calibration_refuses_bad_segments(lengths: list[int], rate: float | None,
+                                                  match: str) -> None:
+    fs = resolve_features(PHYSICS)
+    x = _states((300,))
+    with pytest.raises(ValueError, match=match):
+        RigidBodyPrior(fs, URDF).calibrate(x, RigidBodyPrior(fs, URDF)(x), lengths=lengths,
+                                           rate_hz=rate)
+
+
+def test_filtered_calibration_keeps_the_inertias_under_realistic_noise(tmp_path: Path) -> None:
+    """Oracle: MuJoCo's nominal arm (its rotor inertias are the URDF's 0.574 kg m^2 on
+    J1-3) under realistic sensor noise, where qdd, differentiated from a noisy qd, is more
+    noise than signal on Cartesian paths. Fitted on the raw rows the noise attenuates every
+    inertia (measured: J1-3 rotor -0.44 / -1.35 / -0.45); low-passed in parallel they come
+    back (0.66 / 0.38 / 0.68), and the efforts of a held-out trajectory's noise-free twin
+    are predicted better (J1-3 error norm 2.5 against 4.4 N m)."""
+    from torch_payload.sim import GenerationConfig, generate_dataset
+
+    fs = resolve_features("effort")
+    rows = {}
+    for noise in ("realistic", "none"):
+        path = tmp_path / f"{noise}.parquet"
+        generate_dataset(GenerationConfig(dataset="cartesian", trajectories=6, seed=11,
+                                          noise=noise), path, progress=False)
+        ds = read_dataset(path)
+        f = ds.frame
+        rows[noise] = (torch.from_numpy(f[list(fs.inputs)].to_numpy("float64", copy=True)),
+                       torch.from_numpy(f[list(fs.targets)].to_numpy("float64", copy=True)),
+                       f["trajectory_id"].to_numpy(), ds.metadata.sample_rate_hz)
+    x, y, tid, rate = rows["realistic"]
+    x_true, y_true, tid_true, _ = rows["none"]
+    assert (tid == tid_true).all()  # the noise-free twin: the same motion
+    train = tid < 4
+    lengths = [int((tid == k).sum()) for k in sorted(set(tid[train].tolist()))]
+    urdf_rotor = RigidBodyPrior(fs, URDF).rotor_inertia[:3]
+    err = {}
+    for how, kw in (("raw", {}), ("filtered", {"lengths": lengths, "rate_hz": rate})):
+        prior = RigidBodyPrior(fs, URDF)
+        prior.calibrate(x[torch.from_numpy(train)], y[torch.from_numpy(train)], **kw)
+        with torch.no_grad():
+            e = (prior(x_true[torch.from_numpy(~train)]) - y_true[torch.from_numpy(~train)])
+        err[how] = float(e[:, :3].pow(2).mean(0).sqrt().norm())
+        if how == "filtered":
+            assert (prior.rotor_inertia[:3] - urdf_rotor).abs().max() < 0.3, prior.rotor_inertia
+    assert err["filtered"] < 0.75 * err["raw"], err
+
+
 def test_calibrated_gp_keeps_its_calibration_in_the_state_dict(gripper_only: Dataset) -> None:
     x, y = _xy(gripper_only, "effort")
     gp = GPPredictor("effort", 16, prior="rigid_body_calibrated", urdf=URDF)

@@ -227,39 +227,3 @@ def test_parallel_filtering_filters_inputs_and_targets(tiny_path: Path) -> None:
     for key, cols in (("x", dm.feature_set.inputs), ("y", dm.feature_set.targets)):
         np.testing.assert_array_equal(item[key].numpy(), want[list(cols)].to_numpy()[rows])
         assert not np.array_equal(item[key].numpy(), ds.frame[list(cols)].to_numpy()[rows])
-
-
-@pytest.mark.parametrize("split", ["trajectory", "shuffled_rows"])
-def test_calibration_rows_are_every_training_row_in_time_order(
-        tiny_path: Path, make_trainer: Callable[..., pl.Trainer], split: str) -> None:
-    """What a calibrated prior is fitted on: every training row (not the subsample), no
-    held-out row, each trajectory's rows consecutive and in time order; a fit passes them,
-    low-passed, to the prior (its record says how many)."""
-    dm = _dm(str(tiny_path), split=split, subsample=300, val_fraction=0.2, test_fraction=0.2)
-    cal = dm.calibration_arrays()
-    assert cal is not None
-    train_all = dm._train_all
-    assert len(cal.x) == len(cal.y) == sum(cal.lengths) == len(train_all) > 3 * dm.num_train
-    frame = read_dataset(tiny_path).frame
-    assert cal.rate_hz == read_dataset(tiny_path).metadata.sample_rate_hz
-    # the same rows, regrouped: trajectory by trajectory, time increasing within each
-    x_all = dm._arrays["x"][torch.as_tensor(train_all)]
-    assert sorted(map(tuple, cal.x.tolist())) == sorted(map(tuple, x_all.tolist()))
-    held_out = np.concatenate([dm.split_rows("val"), dm.split_rows("test")])
-    assert not set(train_all.tolist()) & set(held_out.tolist())
-    t = dm._arrays["t"].numpy()
-    pos = {tuple(r): i for i, r in enumerate(dm._arrays["x"].tolist())}
-    idx = np.array([pos[tuple(r)] for r in cal.x.tolist()])
-    start = 0
-    for k in cal.lengths:
-        seg = idx[start:start + k]
-        assert len(set(frame["trajectory_id"].to_numpy()[seg].tolist())) == 1
-        assert (np.diff(t[seg]) > 0).all()
-        start += k
-    dm = PayloadDataModule(str(tiny_path), split=split, subsample=300, val_fraction=0.2,
-                           test_fraction=0.2, batch_size=300)
-    model = EffortGP(num_inducing=8, prior="rigid_body_calibrated")
-    make_trainer(max_steps=1, limit_val_batches=0).fit(model, datamodule=dm)
-    assert model.gp.prior is not None and model.gp.prior.calibration is not None
-    record = model.gp.prior.calibration["filter"]
-    assert record["rows"] == len(train_all) and record["zero_phase"]  # type: ignore[index]

@@ -72,7 +72,6 @@ from torch_payload.datasets import (
 )
 from torch_payload.models import FeatureSet, resolve_features
 from torch_payload.models.features import InputPreprocessing
-from torch_payload.models.prior import CalibrationRows
 from torch_payload.signal import DEFAULT_CUTOFF_HZ
 
 if TYPE_CHECKING:
@@ -598,8 +597,6 @@ class PayloadDataModule(pl.LightningDataModule):
         out: dict[str, np.ndarray] = {}
         for name, units in (("train", train_u), ("val", val_u), ("test", test_u)):
             out[name] = np.flatnonzero(np.isin(unit_of_row, units))
-        # every training row, before the subsample: what a calibrated prior is fitted on
-        self._train_all = out["train"].copy()
         if self.subsample is not None and len(out["train"]):
             if self.subsample > len(out["train"]):
                 raise ValueError(
@@ -620,32 +617,6 @@ class PayloadDataModule(pl.LightningDataModule):
         if len(rows) == 0:
             raise ValueError("train: the training split is empty (test_fraction=1?)")
         return self._arrays["x"][rows], self._arrays["y"][rows]
-
-    def calibration_arrays(self) -> CalibrationRows | None:
-        """Every row of the training split (before ``subsample``), trajectory by trajectory in
-        time order, with the segment lengths and the sample rate: the rows a
-        ``"rigid_body_calibrated"`` prior is fitted on, low-passed in parallel
-        (:meth:`RigidBodyPrior.calibrate <torch_payload.models.prior.RigidBodyPrior.calibrate>`;
-        a random subsample cannot be filtered, and the raw qdd's noise attenuates the
-        inertias). Under ``split: shuffled_rows`` a trajectory's training rows have gaps
-        (its held-out rows); filtering them alike, columns and targets, keeps the fit exact.
-        ``None`` where the files' sample rates differ (the prior is then fitted on the
-        training rows as they are)."""
-        self._check_setup()
-        rates = {float(m.sample_rate_hz) for m in self.metadata_by_source}
-        if len(rates) != 1:
-            log.info("data: the files' sample rates differ (%s): the calibrated prior is "
-                     "fitted on the unfiltered training rows", sorted(rates))
-            return None
-        a = self._arrays
-        rows = self._train_all
-        if len(rows) == 0:
-            raise ValueError("train: the training split is empty (test_fraction=1?)")
-        order = np.lexsort((a["t"][rows].numpy(), a["key"][rows].numpy()))
-        rows = rows[order]
-        _, lengths = np.unique(a["key"][rows].numpy(), return_counts=True)
-        r = torch.as_tensor(rows)
-        return CalibrationRows(a["x"][r], a["y"][r], [int(k) for k in lengths], rates.pop())
 
     def trajectories(self, name: str) -> TrajectoryBatches:
         """The trajectories of split ``name`` (train, val, test, all) as batches."""

@@ -346,10 +346,7 @@ class GPModule(pl.LightningModule):
                 self._build_prior(dm)
             if not self.gp.fitted:
                 x, y = dm.train_arrays()
-                cal = (dm.calibration_arrays() if self.gp.prior_name == "rigid_body_calibrated"
-                       else None)
-                self.gp.initialize(x, y, seed=int(self.hparams["kmeans_seed"]),
-                                   calibration=cal)
+                self.gp.initialize(x, y, seed=int(self.hparams["kmeans_seed"]))
                 if self.hyper_svgp is not None:
                     self._init_hyper_svgp()
 

@@ -63,7 +63,7 @@ from torch_payload.models.features import (
     input_std_floor,
     resolve_features,
 )
-from torch_payload.models.prior import CalibrationRows, RigidBodyPrior, check_prior_features
+from torch_payload.models.prior import RigidBodyPrior, check_prior_features
 from torch_payload.models.svgp import MultitaskSVGP
 
 __all__ = [
@@ -287,22 +287,15 @@ class GPPredictor(nn.Module):
         return y if m is None else y.to(torch.float64) - m
 
     @torch.no_grad()
-    def initialize(self, x: torch.Tensor, y: torch.Tensor, *, seed: int = 0,
-                   calibration: CalibrationRows | None = None) -> None:
+    def initialize(self, x: torch.Tensor, y: torch.Tensor, *, seed: int = 0) -> None:
         """Fit the standardizers on training rows and place the inducing points by k-means.
 
         Args:
             x: ``(N, D)`` training inputs, physical units (columns ``feature_set.inputs``).
             y: ``(N, T)`` training targets, physical units (the target standardizer is
                 fitted on ``y - prior(x)`` when there is a prior; a
-                ``"rigid_body_calibrated"`` prior is calibrated first, on ``calibration``
-                or else on these rows).
+                ``"rigid_body_calibrated"`` prior is calibrated on them first).
             seed: k-means seed.
-            calibration: the training trajectories' rows in time order
-                (:class:`~torch_payload.models.prior.CalibrationRows`; the data module's
-                :meth:`~torch_payload.lightning.PayloadDataModule.calibration_arrays`): the
-                calibrated prior is fitted on them low-passed in parallel, which keeps the
-                qdd noise from attenuating its inertias.
         """
         fs = self.feature_set
         check_shape("x", x, (fs.input_dim,))
@@ -314,12 +307,7 @@ class GPPredictor(nn.Module):
         if self.prior is not None:
             self.prior._check_built()
         if self.prior is not None and self.prior_name == "rigid_body_calibrated":
-            if calibration is None:
-                self.prior.calibrate(x, y)
-            else:
-                self.prior.calibrate(calibration.x, calibration.y,
-                                     lengths=calibration.lengths,
-                                     rate_hz=calibration.rate_hz)
+            self.prior.calibrate(x, y)
         self.x_scaler.fit(x)
         self.y_scaler.fit(self.residual(x, y))
         self.svgp.init_inducing_points(self.x_scaler.transform(x.to(self.x_scaler.mean)), seed=seed)

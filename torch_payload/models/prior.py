@@ -71,9 +71,8 @@ physics the GP was trained against; :class:`RigidBodyPrior` can be made without 
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from pathlib import Path
-from typing import Final, NamedTuple
+from typing import Final
 
 import torch
 
@@ -90,18 +89,9 @@ from torch_payload.kinematics.chain import ChainDynamics, ChainState, urdf_bytes
 from torch_payload.kinematics.dynamics import check_coulomb_velocity, coulomb_term
 from torch_payload.models.features import FeatureSet
 from torch_payload.rigid_body import PHI_NAMES, predict_wrench, regressor
-from torch_payload.signal import DEFAULT_CUTOFF_HZ, lowpass_padlen, lowpass_segments
 
-__all__ = [
-    "CALIBRATION_TERMS",
-    "COULOMB_VELOCITY",
-    "COULOMB_VELOCITY_CANDIDATES",
-    "DEFAULT_CALIBRATION_TERMS",
-    "PRIORS",
-    "CalibrationRows",
-    "RigidBodyPrior",
-    "check_prior_features",
-]
+__all__ = ["CALIBRATION_TERMS", "COULOMB_VELOCITY", "COULOMB_VELOCITY_CANDIDATES",
+           "DEFAULT_CALIBRATION_TERMS", "PRIORS", "RigidBodyPrior", "check_prior_features"]
 
 #: The prior options of :class:`~torch_payload.models.GPPredictor`.
 PRIORS: Final = ("none", "rigid_body", "rigid_body_calibrated")
@@ -139,17 +129,6 @@ DEFAULT_CALIBRATION_TERMS: Final = ("friction", "rotor_inertia", "offset", "load
 #: projected link columns' pivoted QR): rounding is ~1e-12; 1e-6 also leaves combinations
 #: the training motion hardly excites, which would fit noise and not transfer to new motion.
 LINK_PIVOT_TOL: Final = 1e-6
-
-
-class CalibrationRows(NamedTuple):
-    """Training rows in time order for :meth:`RigidBodyPrior.calibrate`: ``x: (N, D)``,
-    ``y: (N, T)`` (physical units), ``lengths`` of the consecutive segments (one trajectory
-    each, adding up to N) and their sample rate ``rate_hz`` [Hz]."""
-
-    x: torch.Tensor
-    y: torch.Tensor
-    lengths: list[int]
-    rate_hz: float
 
 
 def check_prior_features(fs: FeatureSet, prior: str) -> None:
@@ -304,10 +283,8 @@ class RigidBodyPrior(ChainDynamics):
 
     @torch.no_grad()
     def calibrate(self, x: torch.Tensor, y: torch.Tensor, *,
-                  terms: tuple[str, ...] | list[str] = DEFAULT_CALIBRATION_TERMS,
-                  lengths: tuple[int, ...] | list[int] | None = None,
-                  rate_hz: float | None = None,
-                  cutoff_hz: float = DEFAULT_CUTOFF_HZ) -> dict[str, object]:
+                  terms: tuple[str, ...] | list[str] = DEFAULT_CALIBRATION_TERMS
+                  ) -> dict[str, object]:
         r"""Fit the prior's unit-specific numbers to training rows (``prior=
         "rigid_body_calibrated"``), by linear least squares.
 
@@ -336,40 +313,23 @@ class RigidBodyPrior(ChainDynamics):
           :func:`~torch_payload.rigid_body.identification.identify` (a unit's gripper
           differs from its datasheet by a few percent).
 
-        - Rows in time order (``lengths`` and ``rate_hz``: consecutive samples, one
-          trajectory a segment): every column of both fits and the targets are low-passed
-          alike (zero phase, ``cutoff_hz``, each segment on its own; the identification's
-          parallel filtering) before the solve. The columns are computed from the recorded
-          signals first, so the model stays exact under the filter; what the filter removes
-          is the noise of qdd (differentiated from a noisy qd), which otherwise *attenuates*
-          every inertia: on a realistic-noise recording of the nominal UR5 the raw rows gave
-          rotor inertias of -1.5 kg m^2 (the simulated arm's are +0.58) and 1.2 N m of
-          joint-1 error on the noise-free twin of new trajectories, against 0.11 N m when
-          calibrated on the twin itself. Segments not longer than the filter's padding
-          (:func:`~torch_payload.signal.lowpass_padlen`) are left out. Without ``lengths``
-          the rows are fitted as given (a random subsample cannot be filtered).
-
         Args:
             x: ``(N, D)`` training inputs (physical units, ``feature_set.inputs``).
             y: ``(N, T)`` training targets.
             terms: the effort terms to fit (the others keep their values: the URDF's, or
                 zero for ``offset`` and ``load_friction``).
-            lengths: segment lengths (adding up to N) of rows in time order; with
-                ``rate_hz`` [Hz] the rows are low-passed at ``cutoff_hz`` [Hz] first.
 
         Returns:
             what changed (also kept in :attr:`calibration`): per joint ``friction``,
             ``damping``, ``rotor_inertia``, ``effort_offset``, ``load_friction``, the chosen
             ``coulomb_velocity`` (``before`` and ``after``), ``terms``, the fitted
             ``link_parameters`` (``link.<phi name>`` of :attr:`link_names`) with their
-            ``link_delta``, the training ``residual_rms`` per joint (of the rows as
-            fitted: filtered where they were), the ``phi_gripper``, each before and after,
-            and ``filter`` (rows, segments, rate and cut-off; ``None``: rows as given).
+            ``link_delta``, the training ``residual_rms`` per joint, and the
+            ``phi_gripper``, each before and after.
 
         Raises:
-            ValueError: bad shapes, too few rows, unknown terms, only some of the wrench
-                columns among the targets, ``lengths`` that do not add up to N, or
-                ``lengths`` without a positive ``rate_hz``.
+            ValueError: bad shapes, too few rows, unknown terms, or only some of the wrench
+                columns among the targets.
         """
         from torch_payload.rigid_body.identification import identify
 
@@ -384,9 +344,8 @@ class RigidBodyPrior(ChainDynamics):
             raise ValueError(f"terms: unknown {unknown}; expected some of {CALIBRATION_TERMS}")
         x = x.to(torch.float64)
         y = y.to(torch.float64)
-        filt, filter_record, x, y = _row_filter(x, y, lengths, rate_hz, cutoff_hz)
         q, qd, qdd = x[:, self.q_index], x[:, self.qd_index], x[:, self.qdd_index]
-        out: dict[str, object] = {"filter": filter_record}
+        out: dict[str, object] = {}
         targets = list(fs.targets)
         joints = [j for j, c in enumerate(EFFORT_COLUMNS) if c in targets]
         chain = self.chain_state(q, qd, qdd)
@@ -395,8 +354,7 @@ class RigidBodyPrior(ChainDynamics):
             before = {k: getattr(self, k).tolist() for k in names}
             before["coulomb_velocity"] = float(self.coulomb_velocity)
             ycols = torch.stack([y[:, targets.index(EFFORT_COLUMNS[j])] for j in joints], -1)
-            out.update(self._calibrate_efforts(chain, q, qd, qdd, ycols, joints, tuple(terms),
-                                               filt))
+            out.update(self._calibrate_efforts(chain, q, qd, qdd, ycols, joints, tuple(terms)))
             out["effort_joints"] = [j + 1 for j in joints]
             out["terms"] = list(terms)
             out["before"] = before
@@ -409,8 +367,8 @@ class RigidBodyPrior(ChainDynamics):
                              f"the feature set has {wcols}")
         if wcols:
             w_mf, al_mf, ag_mf = self.mf_motion(chain)
-            Y = filt(regressor(w_mf, al_mf, ag_mf, torch.zeros_like(ag_mf)))
-            yw = filt(torch.stack([y[:, targets.index(c)] for c in WRENCH_COLUMNS], -1))
+            Y = regressor(w_mf, al_mf, ag_mf, torch.zeros_like(ag_mf))
+            yw = torch.stack([y[:, targets.index(c)] for c in WRENCH_COLUMNS], -1)
             res = identify(Y, yw, offsets=True)
             out["phi_gripper_before"] = self.phi_gripper.tolist()
             self.phi_gripper.copy_(res.parameters.phi)
@@ -426,15 +384,13 @@ class RigidBodyPrior(ChainDynamics):
 
     def _calibrate_efforts(self, chain: ChainState, q: torch.Tensor, qd: torch.Tensor,
                            qdd: torch.Tensor,
-                           ycols: torch.Tensor, joints: list[int], terms: tuple[str, ...],
-                           filt: _Filter) -> dict[str, object]:
+                           ycols: torch.Tensor, joints: list[int], terms: tuple[str, ...]
+                           ) -> dict[str, object]:
         """The effort part of :meth:`calibrate`: sets the buffers, returns the link fit and
-        the training residual (``ycols: (N, len(joints))``); ``filt`` low-passes the rows
-        (every column and the targets alike; the identity for rows as given)."""
+        the training residual (``ycols: (N, len(joints))``)."""
         n = self.n_joints
-        L = (filt(self.link_regressor(q, qd, qdd)) if "links" in terms and len(joints) == n
+        L = (self.link_regressor(q, qd, qdd) if "links" in terms and len(joints) == n
              else None)  # (N, n, 10 n)
-        ycols = filt(ycols)
         phi0 = self.phi_links.clone()
         names = [name for term in terms for name in _TERM_BUFFERS.get(term, ())]
         keep: list[int] | None = None
@@ -453,9 +409,7 @@ class RigidBodyPrior(ChainDynamics):
                 for name, col in cols.items():
                     if name not in names:
                         fixed = fixed + getattr(self, name) * col
-                # each column computed from the recorded signals, then filtered
-                fixed = filt(fixed)
-                A = _joint_blocks([filt(cols[nm][:, joints]) for nm in names])  # (N, k, k p)
+                A = _joint_blocks([cols[nm][:, joints] for nm in names])  # (N, k, k p)
                 r = ycols - fixed[:, joints]
                 if L is not None:
                     # the full correction from the URDF's links, on the identifiable columns
@@ -489,7 +443,7 @@ class RigidBodyPrior(ChainDynamics):
         model = (tau_rb + self.rotor_inertia * qdd + self.damping * qd
                  + (self.friction + self.load_friction * tau_rb.abs()) * torch.tanh(qd / vc)
                  + self.effort_offset)
-        out["residual_rms"] = (ycols - filt(model[:, joints])).square().mean(0).sqrt().tolist()
+        out["residual_rms"] = (ycols - model[:, joints]).square().mean(0).sqrt().tolist()
         return out
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -504,43 +458,6 @@ class RigidBodyPrior(ChainDynamics):
         out = torch.cat((zeros if effort is None else effort, zeros if wrench is None else wrench),
                         -1)
         return out[:, self.target_index].reshape(*batch, self.feature_set.num_tasks)
-
-
-_Filter = Callable[[torch.Tensor], torch.Tensor]
-
-
-def _row_filter(x: torch.Tensor, y: torch.Tensor, lengths: tuple[int, ...] | list[int] | None,
-                rate_hz: float | None, cutoff_hz: float
-                ) -> tuple[_Filter, dict[str, object] | None, torch.Tensor, torch.Tensor]:
-    """:meth:`RigidBodyPrior.calibrate`'s row filter: the zero-phase low-pass of each segment
-    of ``lengths`` (rows in time order) along axis 0, and the rows it keeps (segments not
-    longer than the filter's padding are left out); the identity for ``lengths=None``."""
-    if lengths is None:
-        return (lambda t: t), None, x, y
-    parts = [int(k) for k in lengths]
-    if sum(parts) != len(x) or min(parts, default=0) < 0:
-        raise ValueError(f"lengths: expected segment lengths adding up to the {len(x)} rows, "
-                         f"got {len(parts)} adding up to {sum(parts)}")
-    if rate_hz is None or not (rate_hz > 0 and rate_hz < float("inf")):
-        raise ValueError(f"rate_hz: expected the rows' sample rate [Hz] with lengths, got "
-                         f"{rate_hz}")
-    pad = lowpass_padlen()
-    keep = torch.cat([torch.full((k,), k > pad, dtype=torch.bool) for k in parts]) \
-        if parts else torch.zeros(0, dtype=torch.bool)
-    kept = [k for k in parts if k > pad]
-    if sum(kept) < 20:
-        raise ValueError(f"lengths: expected segments longer than the low-pass padding ({pad} "
-                         f"rows) with at least 20 rows in all, got {sum(kept)} rows in "
-                         f"{len(kept)} such segments of {len(parts)}")
-
-    def filt(t: torch.Tensor) -> torch.Tensor:
-        return lowpass_segments(t, float(rate_hz), cutoff_hz, lengths=kept)
-
-    record: dict[str, object] = {"rows": sum(kept), "segments": len(kept),
-                                 "segments_left_out": len(parts) - len(kept),
-                                 "rate_hz": float(rate_hz), "cutoff_hz": float(cutoff_hz),
-                                 "zero_phase": True}
-    return filt, record, x[keep], y[keep]
 
 
 #: The buffers (per joint) each calibration term fits, in the design matrix's order.

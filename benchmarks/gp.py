@@ -61,6 +61,7 @@ Results: ``results/gp.json`` and the ``gp`` block of the README (a run with ``--
 from __future__ import annotations
 
 import argparse
+import copy
 import importlib.util
 import sys
 import time
@@ -167,11 +168,14 @@ def train_svgp(
     lr: float = LEARNING_RATE,
     ngd_lr: float | None = None,
     seed: int = 0,
+    reference_elbo: bool = False,
 ) -> list[dict[str, Any]]:
     """Adam on the mini-batch ELBO of an initialised ``gp``; ``evaluate`` every
     ``eval_every`` steps (and at the end) with the clocks stopped. With ``ngd_lr`` (a
     natural-gradient ``gp``): NGD of that step on q(u) and Adam on the rest, as
-    ``GPModule(variational="natural")`` trains.
+    ``GPModule(variational="natural")`` trains. ``reference_elbo``: GPyTorch's
+    ``VariationalELBO`` itself rather than the direct computation of the same ELBO that
+    :meth:`MultitaskSVGP.elbo <torch_payload.models.MultitaskSVGP.elbo>` runs.
 
     Args:
         x: ``(N, D)``, y: ``(N, T)`` training rows, physical units.
@@ -204,7 +208,7 @@ def train_svgp(
         pos += batch_size
         for opt in opts:
             opt.zero_grad(set_to_none=True)
-        loss = -svgp.elbo(xs[idx], ys[idx], n)
+        loss = -svgp.elbo(xs[idx], ys[idx], n, reference=reference_elbo)
         loss.backward()
         for opt in opts:
             opt.step()
@@ -396,11 +400,20 @@ def compare_with_gpy(args: argparse.Namespace) -> dict[str, Any]:
     xts = gp.x_scaler.transform(xt).numpy()
     z0 = gp.svgp.inducing_points[0].detach().to(torch.float64).numpy().copy()
 
+    gp_reference = copy.deepcopy(gp) if args.compare_reference_elbo else None
     print(f"ours (GPyTorch SVGP, {args.recipe}):", flush=True)
+    reference: dict[str, Any] | None = None
     if args.recipe == "adam":
         trace = train_svgp(gp, x, y, steps=args.steps, evaluate=evaluate,
                            eval_every=args.eval_every, seed=args.seed)
-        how = "Adam, mini-batch ELBO"
+        how = "Adam, mini-batch ELBO (computed directly: MultitaskSVGP.elbo)"
+        if gp_reference is not None:
+            print("ours again, on GPyTorch's VariationalELBO (side by side):", flush=True)
+            ref_trace = train_svgp(gp_reference, x, y, steps=args.steps, evaluate=evaluate,
+                                   eval_every=args.eval_every, seed=args.seed,
+                                   reference_elbo=True)
+            reference = {"elbo": "GPyTorch VariationalELBO", "cpu_s": ref_trace[-1]["cpu_s"],
+                         "wall_s": ref_trace[-1]["wall_s"], "trace": ref_trace}
     elif args.recipe == "natural":
         trace = train_svgp(gp, x, y, steps=args.steps, evaluate=evaluate,
                            eval_every=args.eval_every, ngd_lr=args.ngd_lr, seed=args.seed)
@@ -423,7 +436,7 @@ def compare_with_gpy(args: argparse.Namespace) -> dict[str, Any]:
             "kmeans_cpu_s": init_cpu, "cpu_s": final["cpu_s"], "wall_s": final["wall_s"],
             "test": metrics_record(regression_metrics(
                 predict_mean(gp.precompute(variance=False), xt), yt), names),
-            "trace": trace}
+            "trace": trace, "reference_elbo": reference}
 
     gpy: dict[str, Any] = {}
     if args.gpy_from is not None:
@@ -551,6 +564,21 @@ def markdown(result: dict[str, Any]) -> str:
                          " L-BFGS-B"
                          f" iterations each: {iters}) | {g['cpu_s']:.1f} | {g['test']['rmse']:.3f}"
                          f" | {g['test']['r2']:.3f} | {at} | {sp} | {met} |")
+        ref = o.get("reference_elbo")
+        if ref:
+            last = ref["trace"][-1]
+            parts = []
+            for key, g in cmp["gpy"].items():
+                reach = next((r for r in ref["trace"] if r["rmse"] <= g["test"]["rmse"]), None)
+                parts.append(f"GPy {key}'s RMSE " + ("never" if reach is None else
+                             f"after {reach['cpu_s']:.1f} s (step {reach['step']}),"
+                             f" {g['cpu_s'] / max(reach['cpu_s'], 1e-9):.1f}x"))
+            lines += ["", f"Side by side in the same run, the same start trained on GPyTorch's"
+                      f" own `VariationalELBO` (the step before the direct ELBO):"
+                      f" {ref['cpu_s']:.1f} s CPU for the {o['steps']} steps against"
+                      f" {o['cpu_s']:.1f} s ({ref['cpu_s'] / max(o['cpu_s'], 1e-9):.2f}x),"
+                      f" final held-out RMSE {last['rmse']:.3f} against {o['test']['rmse']:.3f};"
+                      f" it reaches " + "; ".join(parts) + "."]
         lines.append("")
     lat = result.get("latency")
     if lat:
@@ -599,6 +627,9 @@ def main() -> None:
     p.add_argument("--hyper-lr", type=float, default=CONJUGATE_LR,
                    help="Adam's step for the conjugate recipe's small model")
     p.add_argument("--no-readme", action="store_true", help="do not update the README")
+    p.add_argument("--compare-reference-elbo", action="store_true",
+                   help="adam: train the same start again on GPyTorch's VariationalELBO, side"
+                   " by side (the step's cost before the direct ELBO)")
     p.add_argument("--skip-latency", action="store_true")
     p.add_argument("--latency-only", action="store_true")
     p.add_argument("--latency-samples", type=int, default=2000)

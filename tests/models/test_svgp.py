@@ -376,3 +376,71 @@ def test_variance_scale_in_the_state_dict() -> None:
     older = GPPredictor(model.feature_set, 16).double()
     older.load_state_dict(old)  # strict: the missing key is filled, not refused
     torch.testing.assert_close(older.variance_scale, torch.ones(2, dtype=torch.float64))
+
+
+def _grads(model: MultitaskSVGP, value: torch.Tensor) -> list[torch.Tensor]:
+    params = [p for p in model.parameters() if p.requires_grad]
+    return list(torch.autograd.grad(value, params))
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_direct_elbo_equals_gpytorchs(trained: dict[torch.dtype, MultitaskSVGP],
+                                      dtype: torch.dtype) -> None:
+    """The ELBO that training runs (computed directly) against GPyTorch's
+    ``VariationalELBO`` of the same trained model: value and every gradient."""
+    import copy
+
+    model = copy.deepcopy(trained[dtype])
+    model.train()
+    x, y, _ = _sin_data(200, 5, dtype)
+    ours, ref = model.elbo(x, y, 1000), model.elbo(x, y, 1000, reference=True)
+    # float32: its rounding of terms that nearly cancel (the ELBO per point is ~1 here)
+    tol = 1e-4 if dtype == torch.float32 else 1e-10
+    torch.testing.assert_close(ours, ref, rtol=tol, atol=0)
+    ours_g = _grads(model, model.elbo(x, y, 1000))
+    ref_g = _grads(model, model.elbo(x, y, 1000, reference=True))
+    # each parameter's gradient to within tol of the whole gradient's size
+    whole = float(torch.cat([h.reshape(-1) for h in ref_g]).norm())
+    for g, h in zip(ours_g, ref_g, strict=True):
+        assert float((g - h).norm()) <= 10 * tol * whole, (g, h)
+
+
+def test_direct_elbo_first_call_and_an_ill_conditioned_kzz() -> None:
+    """A fresh model's first ELBO is GPyTorch's (it initialises and whitens q(u)), the
+    next ones equal it; with two inducing points at one place (K_ZZ singular but for the
+    jitter) the float32 model's factor is taken in float64, and the ELBO still equals
+    GPyTorch's. The memo of K_ZZ's factor is cleared, so a prediction after a direct step
+    uses the new kernel."""
+    torch.manual_seed(1)
+    x, y, _ = _sin_data(100, 2, torch.float32)
+    model = MultitaskSVGP(8, 2, 2)
+    model.init_inducing_points(x)
+    model.train()
+    first = model.elbo(x, y, 100)
+    assert bool(model.base_strategy.updated_strategy.item())
+    torch.testing.assert_close(model.elbo(x, y, 100), first, rtol=1e-5, atol=0)
+    with torch.no_grad():
+        model.base_strategy.inducing_points[:, 1] = model.base_strategy.inducing_points[:, 0]
+    torch.testing.assert_close(model.elbo(x, y, 100), model.elbo(x, y, 100, reference=True),
+                               rtol=1e-5, atol=0)
+    model.eval()
+    with torch.no_grad():
+        before = model.predict(x[:5])[0]
+    model.train()
+    opt = torch.optim.Adam(model.parameters(), lr=0.1)
+    (-model.elbo(x, y, 100)).backward()
+    opt.step()
+    model.eval()
+    with torch.no_grad():
+        after = model.predict(x[:5])[0]
+        fresh = copy_of(model).predict(x[:5])[0]
+    assert not torch.allclose(before, after)
+    torch.testing.assert_close(after, fresh, rtol=1e-5, atol=1e-6)
+
+
+def copy_of(model: MultitaskSVGP) -> MultitaskSVGP:
+    """The same model rebuilt from its state_dict (no memo of anything)."""
+    other = MultitaskSVGP(model.num_inducing, model.input_dim, model.num_tasks)
+    other.load_state_dict(model.state_dict())
+    other.eval()
+    return other

@@ -312,12 +312,48 @@ def test_calibrate_recovers_a_units_friction_rotor_inertia_and_gripper() -> None
     y = unit(x)
     prior = RigidBodyPrior(fs, URDF)
     out = prior.calibrate(x, y)
-    assert out["after"]["coulomb_velocity"] == 3e-3  # type: ignore[index]
+    assert out["after"]["coulomb_velocity"] == [3e-3] * 6  # type: ignore[index]
     for name in ("friction", "damping", "rotor_inertia", "phi_gripper"):
         torch.testing.assert_close(getattr(prior, name), getattr(unit, name), rtol=1e-7,
                                    atol=1e-9)
     torch.testing.assert_close(prior(x), y, rtol=0, atol=1e-7)
     assert prior.calibration is out
+
+
+def test_calibrate_chooses_each_joints_coulomb_velocity() -> None:
+    """A unit whose joints' friction goes through zero at different speeds (as MuJoCo's soft
+    frictionloss does, and one gear from another): each joint's v_c comes back, with its
+    numbers; one v_c for all could not fit them. Before, the candidates were compared by a
+    residual that the joint weights made the same for every candidate."""
+    fs = resolve_features(PHYSICS)
+    unit = RigidBodyPrior(fs, URDF)
+    vcs = [3e-4, 1e-3, 3e-3, 1e-2, 3e-2, 1e-2]
+    with torch.no_grad():
+        unit.friction.mul_(1.3)
+        unit.coulomb_velocity.copy_(torch.tensor(vcs, dtype=torch.float64))
+    x = _states((3000,), seed=4)
+    x[:1500, 6:12] *= 1e-2  # slow rows, where the Coulomb shapes differ
+    y = unit(x)
+    prior = RigidBodyPrior(fs, URDF)
+    out = prior.calibrate(x, y)
+    assert out["after"]["coulomb_velocity"] == vcs  # type: ignore[index]
+    torch.testing.assert_close(prior.friction, unit.friction, rtol=1e-7, atol=1e-9)
+    torch.testing.assert_close(prior(x), y, rtol=0, atol=1e-7)
+
+
+def test_a_prior_saved_with_one_coulomb_velocity_loads_it_for_every_joint() -> None:
+    """A checkpoint of before the per-joint v_c holds one number: every joint takes it."""
+    fs = resolve_features(PHYSICS)
+    old = RigidBodyPrior(fs, URDF)
+    state = old.state_dict()
+    state["coulomb_velocity"] = torch.tensor(3e-3, dtype=torch.float64)
+    new = RigidBodyPrior(fs)
+    new.load_state_dict(state)
+    torch.testing.assert_close(new.coulomb_velocity, torch.full((6,), 3e-3, dtype=torch.float64))
+    x = _states((20,), seed=5)
+    with torch.no_grad():
+        old.coulomb_velocity.fill_(3e-3)
+        torch.testing.assert_close(new(x), old(x), rtol=0, atol=0)
 
 
 def test_calibrated_gp_keeps_its_calibration_in_the_state_dict(gripper_only: Dataset) -> None:

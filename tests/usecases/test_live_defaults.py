@@ -115,6 +115,16 @@ def test_the_compiled_prior_equals_the_prior_module(models: dict[str, Any]) -> N
             want = gp.prior(x).numpy()
         np.testing.assert_allclose(fast(x.numpy()), want, rtol=1e-9, atol=1e-9)
         np.testing.assert_allclose(fast(x[:1].numpy()), want[:1], rtol=1e-9, atol=1e-9)
+    # one v_c per joint, one of them 0 (sign)
+    gp = EffortGP.load_from_checkpoint(str(models["rigid_body_calibrated"][0])).gp
+    assert gp.prior is not None
+    with torch.no_grad():
+        gp.prior.coulomb_velocity.copy_(torch.tensor([0.0, 3e-4, 1e-3, 3e-3, 1e-2, 3e-2],
+                                                     dtype=torch.float64))
+        x = _sensors(models["root"], 50)[:, [SENSOR_COLUMNS.index(c)
+                                             for c in gp.feature_set.inputs]]
+        want = gp.prior(x).numpy()
+    np.testing.assert_allclose(FastPrior(gp.prior)(x.numpy()), want, rtol=1e-9, atol=1e-9)
 
 
 def _cli_live(models: dict[str, Any], out: Path, *extra: str) -> dict[str, Any]:

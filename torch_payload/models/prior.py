@@ -86,7 +86,7 @@ from torch_payload.datasets import (
     robot_hash,
 )
 from torch_payload.kinematics.chain import ChainDynamics, ChainState, urdf_bytes
-from torch_payload.kinematics.dynamics import check_coulomb_velocity, coulomb_term
+from torch_payload.kinematics.dynamics import check_coulomb_velocity
 from torch_payload.models.features import FeatureSet
 from torch_payload.rigid_body import PHI_NAMES, predict_wrench, regressor
 
@@ -104,7 +104,8 @@ COULOMB_VELOCITY_CANDIDATES: Final = (3e-4, 1e-3, 3e-3, 1e-2, 3e-2)
 #: Measured on 20 nominal, noise-free Cartesian trajectories, average effort R^2 of the
 #: prior alone: sign 0 (effort_5 -1e4), v_c = 1e-4: -25, 1e-3: 0.49, 3e-3: 0.94, 1e-2:
 #: 0.986, 3e-2: 0.95. MuJoCo's soft frictionloss has no single velocity scale (it depends
-#: on each joint's inertia), 1e-2 is the best single one; the GP learns what is left.
+#: on each joint's inertia), 1e-2 is the best single one; :meth:`RigidBodyPrior.calibrate`
+#: chooses one per joint.
 #: (It belongs in ``_settings`` with the other knobs; kept here, next to its only use, as
 #: long as that module is someone else's.)
 COULOMB_VELOCITY: Final = 1e-2
@@ -129,6 +130,16 @@ DEFAULT_CALIBRATION_TERMS: Final = ("friction", "rotor_inertia", "offset", "load
 #: projected link columns' pivoted QR): rounding is ~1e-12; 1e-6 also leaves combinations
 #: the training motion hardly excites, which would fit noise and not transfer to new motion.
 LINK_PIVOT_TOL: Final = 1e-6
+
+
+def coulomb_shape(qd: torch.Tensor, coulomb_velocity: torch.Tensor) -> torch.Tensor:
+    r"""The Coulomb friction's shape per joint: :math:`\tanh(\dot q_j / v_{c,j})`, or
+    :math:`\mathrm{sign}(\dot q_j)` where :math:`v_{c,j} = 0`
+    (:func:`~torch_payload.kinematics.dynamics.coulomb_term` with one v_c per joint);
+    ``qd: (..., n)``, ``coulomb_velocity: (n,)``."""
+    smooth = coulomb_velocity > 0
+    vc = torch.where(smooth, coulomb_velocity, torch.ones_like(coulomb_velocity))
+    return torch.where(smooth, torch.tanh(qd / vc), torch.sign(qd))
 
 
 def check_prior_features(fs: FeatureSet, prior: str) -> None:
@@ -165,15 +176,16 @@ class RigidBodyPrior(ChainDynamics):
             frame (MF), as :class:`~torch_payload.kinematics.RobotDynamics`; not in the
             ``state_dict`` (a checkpoint's record keeps them); :meth:`build` may replace
             them.
-        coulomb_velocity: v_c [rad/s] of the smoothed Coulomb term (module doc); 0 gives
-            the URDF model's ``sign``.
+        coulomb_velocity: v_c [rad/s] of the smoothed Coulomb term (module doc), every
+            joint's until :meth:`calibrate` chooses one per joint; 0 gives the URDF
+            model's ``sign``.
 
     :meth:`forward` maps ``x: (*batch, D)`` (physical units, columns
     ``feature_set.inputs``) to ``(*batch, T)`` in the targets' units, float64.
     """
 
     # The chain's buffers (float64) are ChainDynamics'; these are the prior's own.
-    coulomb_velocity: torch.Tensor  # () [rad/s]
+    coulomb_velocity: torch.Tensor  # (n,) [rad/s], per joint (0: sign)
     q_index: torch.Tensor  # (n,) long, positions of q_1.. in x
     qd_index: torch.Tensor
     qdd_index: torch.Tensor
@@ -201,7 +213,8 @@ class RigidBodyPrior(ChainDynamics):
         #: data files' ``robot_hash``); None until built, not in the state_dict.
         self.robot_hash: str | None = None
         self.register_buffer("coulomb_velocity",
-                             torch.tensor(float(coulomb_velocity), dtype=torch.float64))
+                             torch.full((_N_JOINTS,), float(coulomb_velocity),
+                                        dtype=torch.float64))
         self.register_buffer("effort_offset", torch.zeros(_N_JOINTS, dtype=torch.float64))
         self.register_buffer("load_friction", torch.zeros(_N_JOINTS, dtype=torch.float64))
         pos = {c: i for i, c in enumerate(feature_set.inputs)}
@@ -266,7 +279,7 @@ class RigidBodyPrior(ChainDynamics):
         effort = wrench = None
         if self._needs_effort:
             tau_rb = self.chain_torques(chain)
-            shape = coulomb_term(qd, float(self.coulomb_velocity))
+            shape = coulomb_shape(qd, self.coulomb_velocity)
             effort = (tau_rb + self.rotor_inertia * qdd + self.damping * qd
                       + (self.friction + self.load_friction * tau_rb.abs()) * shape
                       + self.effort_offset)
@@ -279,6 +292,10 @@ class RigidBodyPrior(ChainDynamics):
         # a prior saved before the offset and load friction existed had neither: zeros
         for name in ("effort_offset", "load_friction"):
             state_dict.setdefault(prefix + name, torch.zeros(_N_JOINTS, dtype=torch.float64))
+        # one v_c for all joints before it was chosen per joint: every joint's
+        vc = state_dict.get(prefix + "coulomb_velocity")
+        if vc is not None and vc.dim() == 0:
+            state_dict[prefix + "coulomb_velocity"] = vc.expand(_N_JOINTS).clone()
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     @torch.no_grad()
@@ -294,10 +311,15 @@ class RigidBodyPrior(ChainDynamics):
 
           .. math:: y_j - \tau_{rb,j} = f_{c,j} t_j + f_{v,j} \dot q_j + I_{r,j} \ddot q_j
                     + o_j + \mu_j |\tau_{rb,j}| t_j + L_j \delta,
-                    \quad t_j = \tanh(\dot q_j / v_c)
+                    \quad t_j = \tanh(\dot q_j / v_{c,j})
 
-          with one :math:`v_c` for all joints, the candidate of
-          :data:`COULOMB_VELOCITY_CANDIDATES` with the smallest residual. Each joint's
+          with each joint's :math:`v_{c,j}` the candidate of
+          :data:`COULOMB_VELOCITY_CANDIDATES` that leaves that joint the smallest residual
+          (with ``links``, which couple the joints, one for all: the smallest product of
+          the joints' residual rms). Measured on the realistic-noise nominal UR5 of
+          ``benchmarks/live.py`` (the calibrated physics alone on new trajectories, J1-3):
+          2.24 / 1.87 / 1.11 N m against 2.78 / 2.41 / 1.76 with one v_c for all, which
+          the joint weights had made a tie broken by rounding. Each joint's
           rows are weighted by its residual's rms (two passes); columns are scaled to unit
           norm and solved by SVD. The links' corrections :math:`\delta` are those of the
           combinations the rows identify (pivoted QR of the link columns with the joint
@@ -352,14 +374,14 @@ class RigidBodyPrior(ChainDynamics):
         if joints:
             names = ("friction", "damping", "rotor_inertia", "effort_offset", "load_friction")
             before = {k: getattr(self, k).tolist() for k in names}
-            before["coulomb_velocity"] = float(self.coulomb_velocity)
+            before["coulomb_velocity"] = self.coulomb_velocity.tolist()
             ycols = torch.stack([y[:, targets.index(EFFORT_COLUMNS[j])] for j in joints], -1)
             out.update(self._calibrate_efforts(chain, q, qd, qdd, ycols, joints, tuple(terms)))
             out["effort_joints"] = [j + 1 for j in joints]
             out["terms"] = list(terms)
             out["before"] = before
             after = {k: getattr(self, k).tolist() for k in names}
-            after["coulomb_velocity"] = float(self.coulomb_velocity)
+            after["coulomb_velocity"] = self.coulomb_velocity.tolist()
             out["after"] = after
         wcols = [c for c in WRENCH_COLUMNS if c in targets]
         if wcols and len(wcols) < len(WRENCH_COLUMNS):
@@ -394,7 +416,8 @@ class RigidBodyPrior(ChainDynamics):
         phi0 = self.phi_links.clone()
         names = [name for term in terms for name in _TERM_BUFFERS.get(term, ())]
         keep: list[int] | None = None
-        best: tuple[float, float, torch.Tensor, torch.Tensor] | None = None
+        # per candidate: the solution, each joint's residual rms and the corrected links
+        fits: list[tuple[float, torch.Tensor, torch.Tensor, torch.Tensor]] = []
         for vc in COULOMB_VELOCITY_CANDIDATES:
             shape = torch.tanh(qd / vc)
             self.phi_links.copy_(phi0)
@@ -417,18 +440,33 @@ class RigidBodyPrior(ChainDynamics):
                     if keep is None:
                         keep = _identifiable(A, L, LINK_PIVOT_TOL)
                     A = torch.cat((A, L[..., keep]), -1)
-                sol, sse = _weighted_lstsq(A, r)
+                sol, rms = _weighted_lstsq(A, r)
                 if L is not None:
                     assert keep is not None
                     delta = torch.zeros(10 * n, dtype=torch.float64)
                     delta[keep] = sol[A.shape[-1] - len(keep):]
                     self.phi_links.copy_(phi0 + delta.reshape(n, 10))
-            if best is None or sse < best[0]:
-                best = (sse, vc, sol, self.phi_links.clone())
-        assert best is not None
-        _, vc, sol, phi = best
+            fits.append((vc, sol, rms, self.phi_links.clone()))
+        k = len(joints)
+        if L is None:
+            # joints apart (each joint's columns are its own): each its best v_c, the one
+            # whose fit leaves that joint the smallest residual (MuJoCo's soft friction and a
+            # real gear differ per joint: one v_c for all cost 0.5 N m on J1-2, live.py)
+            rms_by_fit = torch.stack([f[2] for f in fits])  # (candidates, k)
+            pick = rms_by_fit.argmin(0).tolist()
+            sol = torch.stack([fits[pick[i]][1].reshape(-1, k)[:, i] for i in range(k)], 1
+                              ).reshape(-1)
+            phi = phi0
+            vcs = [fits[pick[i]][0] for i in range(k)]
+        else:
+            # the links couple the joints: one v_c, the smallest product of the joints'
+            # residual rms (scale-free: a wrist's N m count as much as a shoulder's)
+            best = min(fits, key=lambda f: float(f[2].log().sum()))
+            _, sol, _, phi = best
+            vcs = [best[0]] * k
         self.phi_links.copy_(phi)
-        self.coulomb_velocity.fill_(vc)
+        for i, j in enumerate(joints):
+            self.coulomb_velocity[j] = vcs[i]
         k = len(joints)
         for c, name in enumerate(names):
             buf = getattr(self, name)
@@ -441,7 +479,8 @@ class RigidBodyPrior(ChainDynamics):
             out["link_delta"] = [float(dphi[i]) for i in keep]
         tau_rb = self.chain_torques(chain)
         model = (tau_rb + self.rotor_inertia * qdd + self.damping * qd
-                 + (self.friction + self.load_friction * tau_rb.abs()) * torch.tanh(qd / vc)
+                 + (self.friction + self.load_friction * tau_rb.abs())
+                 * coulomb_shape(qd, self.coulomb_velocity)
                  + self.effort_offset)
         out["residual_rms"] = (ycols - model[:, joints]).square().mean(0).sqrt().tolist()
         return out
@@ -501,11 +540,12 @@ def _identifiable(A: torch.Tensor, L: torch.Tensor, tol: float) -> list[int]:
     return sorted(int(live[i]) for i in piv[:rank])
 
 
-def _weighted_lstsq(A: torch.Tensor, r: torch.Tensor) -> tuple[torch.Tensor, float]:
+def _weighted_lstsq(A: torch.Tensor, r: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Least squares of ``r: (N, k)`` on ``A: (N, k, p)``, each joint's rows weighted by its
     residual's rms (two passes: the joints' efforts differ by 100x on a UR); columns scaled
-    to unit norm, SVD with a relative cut-off. Returns the solution ``(p,)`` and the
-    weighted residual sum of squares (what the v_c candidates are compared by)."""
+    to unit norm, SVD with a relative cut-off. Returns the solution ``(p,)`` and each
+    joint's residual rms ``(k,)`` (what the v_c candidates are compared by; the weighted
+    sum of squares is not: the weights make it N k for every candidate)."""
     w = torch.ones(r.shape[1], dtype=r.dtype)
     for _ in range(2):
         Aw = (A * w[None, :, None]).reshape(-1, A.shape[-1])
@@ -513,5 +553,6 @@ def _weighted_lstsq(A: torch.Tensor, r: torch.Tensor) -> tuple[torch.Tensor, flo
         sol = torch.linalg.lstsq(Aw / scale, (r * w).reshape(-1, 1), rcond=1e-10,
                                  driver="gelsd").solution[:, 0] / scale
         res = r - A @ sol
-        w = 1.0 / res.square().mean(0).sqrt().clamp_min(1e-12)
-    return sol, float((res * w).square().sum())
+        rms = res.square().mean(0).sqrt()
+        w = 1.0 / rms.clamp_min(1e-12)
+    return sol, rms

@@ -393,7 +393,7 @@ class FastPrior:
               m_w = Y(\omega, \alpha, a - g)\, \phi_{gripper}
 
     (:meth:`RigidBodyPrior.physics <torch_payload.models.prior.RigidBodyPrior.physics>`;
-    ``s`` is :func:`~torch_payload.kinematics.dynamics.coulomb_term`), tens of microseconds
+    ``s`` is :func:`~torch_payload.models.prior.coulomb_shape`), tens of microseconds
     a sample where the traced torch graph takes about half a millisecond."""
 
     def __init__(self, prior: Any) -> None:
@@ -413,7 +413,9 @@ class FastPrior:
         self.rotor, self.damping = arr("rotor_inertia"), arr("damping")
         self.friction, self.mu, self.offset = (arr("friction"), arr("load_friction"),
                                                arr("effort_offset"))
-        self.vc = float(prior.coulomb_velocity)
+        vc = arr("coulomb_velocity")  # per joint; 0: sign
+        self._smooth = vc > 0
+        self._vc = np.where(self._smooth, vc, 1.0)
         self.phi_gripper = arr("phi_gripper")
         assert len(self.q) == n
 
@@ -426,7 +428,7 @@ class FastPrior:
             out = self.kernel.columns(*np.ascontiguousarray(np.concatenate((q, qd, qdd), 1).T))
         n = self.n
         tau_rb = out[:, :n]
-        shape = np.sign(qd) if self.vc == 0.0 else np.tanh(qd / self.vc)
+        shape = np.where(self._smooth, np.tanh(qd / self._vc), np.sign(qd))
         effort = (tau_rb + self.rotor * qdd + self.damping * qd
                   + (self.friction + self.mu * np.abs(tau_rb)) * shape + self.offset)
         wrench = out[:, n:].reshape(-1, 6, 10) @ self.phi_gripper

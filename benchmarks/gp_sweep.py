@@ -233,19 +233,28 @@ def markdown(result: dict[str, Any]) -> str:
         f" {a['live_trajectories']} new trajectories; gripper only, no noise, nominal plant."
         + (" The study's sizes (7,000 ... 70,000 rows of 1,000 trajectories)." if study_like
            else " The study's models had 7,000 ... 70,000 rows from 1,000 trajectories.")
-        + " The study columns are its Model_k.",
+        + " The study columns are its Model_k. *train s*: wall seconds of the fit (one"
+        " thread), data subsampling and k-means included.",
         "",
     ]
+    if not result.get("complete", True):
+        done = sum(len(ds["models"]) for ds in result["datasets"])
+        lines += [f"**Incomplete run**: it stopped after {done} of"
+                  f" {2 * a['models'] * len(a['datasets'])} models"
+                  f" ({result.get('wall_s', 0) / 60:.0f} min); the tables hold what ran.", ""]
     for ds in result["datasets"]:
         for model_kind in MODELS:
             rows = [r for r in ds["models"] if r["model_kind"] == model_kind]
+            if not rows:
+                continue
             lines += [
                 f"**{model_kind}, {ds['dataset']}** (MAE, RMSE in {unit[model_kind]}; MSE in"
                 " their squares; averaged over the 6 outputs)",
                 "",
-                "| model | rows | M | shuffled-row MAE | MSE | RMSE | R^2 | new-traj. MAE | MSE"
-                " | RMSE | R^2 | study shuffled-row R^2 | study new-traj. R^2 |",
-                "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+                "| model | rows | M | train s | shuffled-row MAE | MSE | RMSE | R^2 |"
+                " new-traj. MAE | MSE | RMSE | R^2 | study shuffled-row R^2 |"
+                " study new-traj. R^2 |",
+                "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
             ]
             for r in rows:
                 s, n = r["shuffled_row_test"], r["new_trajectories"]
@@ -253,7 +262,8 @@ def markdown(result: dict[str, Any]) -> str:
                 sn = study.get((model_kind, ds["dataset"], "new", r["model"]), {})
                 lines.append(
                     f"| {r['model']} | {r['subsample_rows']:,} | {r['num_inducing']} |"
-                    f" {s['mae']:.4f} | {s['mse']:.4f} | {s['rmse']:.4f} | {s['r2']:.4f} |"
+                    f" {r['train_wall_s']:.0f} | {s['mae']:.4f} | {s['mse']:.4f} |"
+                    f" {s['rmse']:.4f} | {s['r2']:.4f} |"
                     f" {n['mae']:.4f} | {n['mse']:.4f} | {n['rmse']:.4f} | {n['r2']:.4f} |"
                     f" {st.get('r2', float('nan')):.4f} | {sn.get('r2', float('nan')):.4f} |")
             lines.append("")
@@ -267,6 +277,8 @@ def markdown(result: dict[str, Any]) -> str:
     for ds in result["datasets"]:
         for model_kind in MODELS:
             rows = [r for r in ds["models"] if r["model_kind"] == model_kind]
+            if not rows:
+                continue
             ours_s = max(r["shuffled_row_test"]["r2"] for r in rows)
             ours_n = max(r["new_trajectories"]["r2"] for r in rows)
             st = [v["r2"] for (mk, d, sp, _), v in study.items()
@@ -287,6 +299,9 @@ def markdown(result: dict[str, Any]) -> str:
     ]
     for ds in result["datasets"]:
         s = ds["serial"]
+        if s is None:
+            lines.append(f"| {ds['dataset']} | not run (the sweep stopped first) | | | | |")
+            continue
         lines.append(
             f"| {ds['dataset']} | {s['effort_model']}, {s['wrench_model']} |"
             f" {s['serial/isolated']['rmse']:.4f} | {s['newton_euler/isolated']['rmse']:.2e} |"

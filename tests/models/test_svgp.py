@@ -444,3 +444,31 @@ def copy_of(model: MultitaskSVGP) -> MultitaskSVGP:
     other.load_state_dict(model.state_dict())
     other.eval()
     return other
+
+
+def test_direct_elbo_gives_ngd_the_natural_gradient_of_gpytorchs() -> None:
+    """A natural-gradient model after a few NGD + Adam steps: the direct ELBO's gradients of
+    the natural parameters (through the distribution's own autograd function) and of the
+    hyperparameters are GPyTorch's."""
+    import gpytorch
+
+    torch.manual_seed(2)
+    x, y, _ = _sin_data(200, 3, torch.float64)
+    model = MultitaskSVGP(12, 2, 2, natural_gradient=True).to(torch.float64)
+    model.init_inducing_points(x)
+    model.train()
+    ngd = gpytorch.optim.NGD(model.variational_parameters(), num_data=200, lr=0.1)
+    adam = torch.optim.Adam(model.hyperparameters(), lr=0.05)
+    for _ in range(5):
+        ngd.zero_grad()
+        adam.zero_grad()
+        (-model.elbo(x, y, 200, reference=True)).backward()
+        ngd.step()
+        adam.step()
+    torch.testing.assert_close(model.elbo(x, y, 200), model.elbo(x, y, 200, reference=True),
+                               rtol=1e-10, atol=0)
+    ours = _grads(model, model.elbo(x, y, 200))
+    ref = _grads(model, model.elbo(x, y, 200, reference=True))
+    whole = float(torch.cat([h.reshape(-1) for h in ref]).norm())
+    for g, h in zip(ours, ref, strict=True):
+        assert float((g - h).norm()) <= 1e-8 * whole, (g, h)

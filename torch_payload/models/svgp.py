@@ -492,8 +492,8 @@ class MultitaskSVGP(gpytorch.models.ApproximateGP):
         r"""The ELBO per data point on a mini-batch (maximise it): GPyTorch's
         ``VariationalELBO`` of this model, value and gradients.
 
-        For the Cholesky variational distribution (Adam's, the default) it is computed
-        directly, the same terms as GPyTorch's whitened ``VariationalStrategy`` evaluates
+        It is computed directly (both variational distributions: Cholesky, for Adam, and
+        natural, for NGD), the same terms as GPyTorch's whitened ``VariationalStrategy`` evaluates
         (:math:`A = L^{-1} K_{ZX}` with :math:`L L^T = K_{ZZ} + jI`; mean
         :math:`c + A^T m`, variance :math:`s + j - \lVert A \rVert^2 + \lVert S^{1/2 T}
         A \rVert^2`; the Gaussian expected log likelihood; :math:`KL(q(u) \Vert N(0, I))`)
@@ -502,9 +502,10 @@ class MultitaskSVGP(gpytorch.models.ApproximateGP):
         :math:`L` is taken in float32 for a float32 model when that is accurate, i.e. the
         factorisation succeeds and its pivots span less than :data:`FAST_CHOLESKY_MAX_COND`
         squared (trained models measured 60-600), else in float64 as GPyTorch always does.
-        Equal to GPyTorch's to 1e-6 relative in float32 (tested, gradients included).
-        Other variational distributions (natural gradients), the first call (when GPyTorch
-        initialises and whitens q(u)) and ``reference=True`` run GPyTorch's own.
+        Equal to GPyTorch's to 1e-4 relative in float32 and 1e-10 in float64 (tested,
+        gradients included, natural ones too: with a natural-gradient distribution its own
+        autograd function maps them). The first call (when GPyTorch initialises and whitens
+        q(u)) and ``reference=True`` run GPyTorch's own.
 
         Args:
             x: ``(B, D)`` standardized inputs; y: ``(B, T)`` standardized targets.
@@ -513,21 +514,24 @@ class MultitaskSVGP(gpytorch.models.ApproximateGP):
             reference: GPyTorch's ``VariationalELBO`` itself.
         """
         base = self.base_strategy
-        if (reference or self.natural_gradient
-                or not isinstance(base._variational_distribution,
-                                  CholeskyVariationalDistribution)
-                or not bool(base.variational_params_initialized.item())
-                or not bool(base.updated_strategy.item())):
-            mll = gpytorch.mlls.VariationalELBO(self.likelihood, self, num_data=num_data)
-            value: torch.Tensor = mll(self(x), y)
-            return value
-        return self._direct_elbo(x, y, num_data)
+        if (not reference and bool(base.variational_params_initialized.item())
+                and bool(base.updated_strategy.item())):
+            q = base._variational_distribution()
+            root = getattr(q.lazy_covariance_matrix, "root", None)
+            if root is not None:  # both distributions: S = R R^T, R lower triangular
+                return self._direct_elbo(x, y, num_data, q.mean, root.to_dense())
+        mll = gpytorch.mlls.VariationalELBO(self.likelihood, self, num_data=num_data)
+        value: torch.Tensor = mll(self(x), y)
+        return value
 
-    def _direct_elbo(self, x: torch.Tensor, y: torch.Tensor, num_data: int) -> torch.Tensor:
-        """:meth:`elbo` without GPyTorch's machinery (the Cholesky variational case)."""
+    def _direct_elbo(self, x: torch.Tensor, y: torch.Tensor, num_data: int, m: torch.Tensor,
+                     s_half: torch.Tensor) -> torch.Tensor:
+        """:meth:`elbo` without GPyTorch's machinery, for q(u) = N(m, s_half s_half^T)
+        (whitened; ``m: (T, M)``, ``s_half: (T, M, M)`` lower triangular, as the variational
+        distribution gives them: a natural one through its own autograd function, so that
+        NGD gets its natural gradient as from GPyTorch's ELBO)."""
         base = self.base_strategy
         base._clear_cache()  # GPyTorch's memo of K_ZZ's factor is stale after this step
-        vd = base._variational_distribution
         z = base.inducing_points  # (T, M, D)
         kernel = self.covar_module
         ell = kernel.base_kernel.lengthscale  # (T, 1, D)
@@ -554,8 +558,6 @@ class MultitaskSVGP(gpytorch.models.ApproximateGP):
         if chol is None:  # GPyTorch's own: float64, jitter raised until it factors
             chol = psd_safe_cholesky(kzz.to(torch.float64))
         a = torch.linalg.solve_triangular(chol, kzx.to(chol.dtype), upper=False).to(z.dtype)
-        m = vd.variational_mean  # (T, M)
-        s_half = vd.chol_variational_covar.tril()  # (T, M, M)
         mean = self.mean_module.constant[:, None] + (a * m[:, :, None]).sum(1)  # (T, B)
         var = (scale[:, None] + jitter - a.square().sum(1)
                + (s_half.transpose(-1, -2) @ a).square().sum(1))

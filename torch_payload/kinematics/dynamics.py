@@ -66,10 +66,15 @@ def check_coulomb_velocity(coulomb_velocity: float) -> float:
     return float(coulomb_velocity)
 
 
-def coulomb_term(qd: torch.Tensor, coulomb_velocity: float) -> torch.Tensor:
+def coulomb_term(qd: torch.Tensor, coulomb_velocity: float | torch.Tensor) -> torch.Tensor:
     r"""The Coulomb friction's shape: :math:`\mathrm{sign}(\dot q)` for ``coulomb_velocity``
     0, else :math:`\tanh(\dot q / v_c)` (a soft friction, as MuJoCo's ``frictionloss``, goes
-    through zero smoothly)."""
+    through zero smoothly). ``coulomb_velocity`` a tensor ``(n,)``: one v_c per joint (the
+    last axis of ``qd``), each 0 or not on its own (no check: a calibrated model's)."""
+    if isinstance(coulomb_velocity, torch.Tensor):
+        smooth = coulomb_velocity > 0
+        safe = torch.where(smooth, coulomb_velocity, torch.ones_like(coulomb_velocity))
+        return torch.where(smooth, torch.tanh(qd / safe), torch.sign(qd))
     vc = check_coulomb_velocity(coulomb_velocity)
     return torch.sign(qd) if vc == 0.0 else torch.tanh(qd / vc)
 

@@ -86,7 +86,7 @@ from torch_payload.datasets import (
     robot_hash,
 )
 from torch_payload.kinematics.chain import ChainDynamics, ChainState, urdf_bytes
-from torch_payload.kinematics.dynamics import check_coulomb_velocity
+from torch_payload.kinematics.dynamics import check_coulomb_velocity, coulomb_term
 from torch_payload.models.features import FeatureSet
 from torch_payload.rigid_body import PHI_NAMES, predict_wrench, regressor
 
@@ -130,16 +130,6 @@ DEFAULT_CALIBRATION_TERMS: Final = ("friction", "rotor_inertia", "offset", "load
 #: projected link columns' pivoted QR): rounding is ~1e-12; 1e-6 also leaves combinations
 #: the training motion hardly excites, which would fit noise and not transfer to new motion.
 LINK_PIVOT_TOL: Final = 1e-6
-
-
-def coulomb_shape(qd: torch.Tensor, coulomb_velocity: torch.Tensor) -> torch.Tensor:
-    r"""The Coulomb friction's shape per joint: :math:`\tanh(\dot q_j / v_{c,j})`, or
-    :math:`\mathrm{sign}(\dot q_j)` where :math:`v_{c,j} = 0`
-    (:func:`~torch_payload.kinematics.dynamics.coulomb_term` with one v_c per joint);
-    ``qd: (..., n)``, ``coulomb_velocity: (n,)``."""
-    smooth = coulomb_velocity > 0
-    vc = torch.where(smooth, coulomb_velocity, torch.ones_like(coulomb_velocity))
-    return torch.where(smooth, torch.tanh(qd / vc), torch.sign(qd))
 
 
 def check_prior_features(fs: FeatureSet, prior: str) -> None:
@@ -279,7 +269,7 @@ class RigidBodyPrior(ChainDynamics):
         effort = wrench = None
         if self._needs_effort:
             tau_rb = self.chain_torques(chain)
-            shape = coulomb_shape(qd, self.coulomb_velocity)
+            shape = coulomb_term(qd, self.coulomb_velocity)
             effort = (tau_rb + self.rotor_inertia * qdd + self.damping * qd
                       + (self.friction + self.load_friction * tau_rb.abs()) * shape
                       + self.effort_offset)
@@ -480,7 +470,7 @@ class RigidBodyPrior(ChainDynamics):
         tau_rb = self.chain_torques(chain)
         model = (tau_rb + self.rotor_inertia * qdd + self.damping * qd
                  + (self.friction + self.load_friction * tau_rb.abs())
-                 * coulomb_shape(qd, self.coulomb_velocity)
+                 * coulomb_term(qd, self.coulomb_velocity)
                  + self.effort_offset)
         out["residual_rms"] = (ycols - model[:, joints]).square().mean(0).sqrt().tolist()
         return out

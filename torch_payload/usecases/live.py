@@ -393,7 +393,7 @@ class FastPrior:
               m_w = Y(\omega, \alpha, a - g)\, \phi_{gripper}
 
     (:meth:`RigidBodyPrior.physics <torch_payload.models.prior.RigidBodyPrior.physics>`;
-    ``s`` is :func:`~torch_payload.models.prior.coulomb_shape`), tens of microseconds
+    ``s`` is :func:`~torch_payload.kinematics.dynamics.coulomb_term`), tens of microseconds
     a sample where the traced torch graph takes about half a millisecond."""
 
     def __init__(self, prior: Any) -> None:

@@ -20,27 +20,33 @@ __all__ = ["run"]
 
 
 def run() -> None:
-    """Entry point: :func:`torch_payload.cli.main`'s exit status."""
+    """Entry point: :func:`torch_payload.cli.main`'s exit status.
+
+    Everything runs inside one ``except KeyboardInterrupt``: a Ctrl-C that lands between
+    two statements of the set-up (after the handler is installed but before the import's
+    ``try``, or while the previous handler is put back) is the same quiet 130 (a fresh
+    clone's test run once caught one landing there as a traceback)."""
     interrupted: list[int] = []
 
     def on_sigint(signum: int, frame: Any) -> None:
         interrupted.append(signum)
         raise KeyboardInterrupt
 
-    previous = signal.signal(signal.SIGINT, on_sigint)
     try:
-        from torch_payload.cli.main import main
+        previous = signal.signal(signal.SIGINT, on_sigint)
+        try:
+            from torch_payload.cli.main import main
+        except Exception:
+            if interrupted:  # the import failed because of the Ctrl-C
+                _quiet_exit()
+            raise
+        finally:
+            signal.signal(signal.SIGINT, previous)
+        if interrupted:  # a Ctrl-C that the import swallowed
+            _quiet_exit()
+        raise SystemExit(main())
     except KeyboardInterrupt:
         _quiet_exit()
-    except Exception:
-        if interrupted:  # the import failed because of the Ctrl-C
-            _quiet_exit()
-        raise
-    finally:
-        signal.signal(signal.SIGINT, previous)
-    if interrupted:  # a Ctrl-C that the import swallowed
-        _quiet_exit()
-    raise SystemExit(main())
 
 
 def _quiet_exit() -> None:

@@ -364,6 +364,42 @@ def test_sigint_during_the_report_write(tmp_path: Path) -> None:
     assert _left(tmp_path) == {"p.parquet"}  # ... and nothing after the interrupt
 
 
+def _entry_point_child(pause_s: float) -> subprocess.Popen[str]:
+    """``torch-payload simulate --help`` through the console script's entry, writing
+    ``ready`` to stderr from inside the entry point's ``signal.signal`` call (its handler
+    installed), then pausing ``pause_s`` there."""
+    child = "\n".join([
+        "import signal, sys, time",
+        "install = signal.signal",
+        "def installed(signum, handler):",
+        "    previous = install(signum, handler)",
+        "    signal.signal = install",
+        "    sys.stderr.write('ready\\n'); sys.stderr.flush()",
+        f"    time.sleep({pause_s})",
+        "    return previous",
+        "signal.signal = installed",
+        "from torch_payload._console import run",
+        "run()",
+    ])
+    return subprocess.Popen([sys.executable, "-c", child, "simulate", "--help"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+
+def test_ctrl_c_right_after_the_entry_point_installs_its_handler() -> None:
+    """The Ctrl-C lands after the handler is installed and before the import's ``try``
+    (the child pauses there): a quiet 130 too. The fresh clone's test run caught one such
+    landing once, as a traceback."""
+    import signal
+
+    proc = _entry_point_child(pause_s=0.5)
+    assert proc.stderr is not None
+    assert proc.stderr.readline() == "ready\n"
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, (proc.returncode, err)
+    assert "Traceback" not in err, err
+
+
 @pytest.mark.parametrize("delay_s", [0.02 * i for i in range(11)])
 def test_ctrl_c_while_the_command_line_is_imported(delay_s: float) -> None:
     """Ctrl-C during start-up (the console script importing numpy and the command modules,
@@ -371,16 +407,15 @@ def test_ctrl_c_while_the_command_line_is_imported(delay_s: float) -> None:
     import it arrives as an ImportError, which the entry point also reads as the Ctrl-C it
     was; every 20 ms of the start-up is tried). Run through the
     console script's own entry (``torch_payload._console:run``, what pip generates). The
-    signal is sent once the entry module is imported (``ready``): before that it lands in
-    Python's own start-up (``site``) or the ~1 ms import of that two-line module, which no
+    signal is sent once the entry point has installed its handler (``ready``, written from
+    inside that ``signal.signal`` call, so delay 0 lands at once after it, before the import
+    starts: a Ctrl-C there escaped as a traceback once); before the entry point runs it
+    lands in Python's own start-up (``site``) or the import of the entry module, which no
     program can catch."""
     import signal
     import time
 
-    proc = subprocess.Popen(
-        [sys.executable, "-c", "import sys; from torch_payload._console import run; "
-         "sys.stderr.write('ready\\n'); sys.stderr.flush(); run()", "simulate", "--help"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = _entry_point_child(pause_s=0.0)
     assert proc.stderr is not None
     assert proc.stderr.readline() == "ready\n"
     time.sleep(delay_s)

@@ -156,6 +156,11 @@ def metrics_record(m: RegressionMetrics, names: tuple[str, ...] | list[str]) -> 
 # ---------------------------------------------------------------------- our SVGP
 
 
+def first_reach(trace: list[dict[str, Any]], rmse: float) -> dict[str, Any] | None:
+    """The first evaluation of a training ``trace`` at or below held-out ``rmse``, or None."""
+    return next((r for r in trace if r["rmse"] <= rmse), None)
+
+
 def train_svgp(
     gp: GPPredictor,
     x: torch.Tensor,
@@ -348,7 +353,7 @@ def recorded_gpy(path: Path, *, train_rows: int, test_rows: int, num_inducing: i
         )
     out: dict[str, Any] = {}
     for key, g in cmp["gpy"].items():
-        reach = next((r for r in trace if r["rmse"] <= g["test"]["rmse"]), None)
+        reach = first_reach(trace, g["test"]["rmse"])
         speedup = None if reach is None else g["cpu_s"] / max(reach["cpu_s"], 1e-9)
         out[key] = {**g, "recorded": {"from": str(path), "date": old.get("machine", {}).get("date"),
                                       "machine": old.get("machine")},
@@ -465,7 +470,7 @@ def compare_with_gpy(args: argparse.Namespace) -> dict[str, Any]:
             pred = gp.y_scaler.inverse(mean)
             test_m = metrics_record(regression_metrics(pred, yt), names)
             cpu = sum(i["cpu_s"] for i in infos)
-            reach = next((r for r in trace if r["rmse"] <= test_m["rmse"]), None)
+            reach = first_reach(trace, test_m["rmse"])
             speedup = None if reach is None else cpu / max(reach["cpu_s"], 1e-9)
             gpy[key] = {"library": f"GPy {GPy.__version__}", "model": label, "max_iters": iters,
                         "cpu_s": cpu, "wall_s": sum(i["wall_s"] for i in infos),
@@ -569,7 +574,7 @@ def markdown(result: dict[str, Any]) -> str:
             last = ref["trace"][-1]
             parts = []
             for key, g in cmp["gpy"].items():
-                reach = next((r for r in ref["trace"] if r["rmse"] <= g["test"]["rmse"]), None)
+                reach = first_reach(ref["trace"], g["test"]["rmse"])
                 parts.append(f"GPy {key}'s RMSE " + ("never" if reach is None else
                              f"after {reach['cpu_s']:.1f} s (step {reach['step']}),"
                              f" {g['cpu_s'] / max(reach['cpu_s'], 1e-9):.1f}x"))

@@ -56,6 +56,7 @@ import logging
 import sys
 import time
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -104,7 +105,7 @@ def _scores(
 
 
 def sweep_dataset(kind: str, args: argparse.Namespace,
-                  save: Any = None) -> dict[str, Any]:
+                  save: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
     """One dataset's sweep; ``save(partial)`` after every model (a crash keeps what ran)."""
     paths = {role: ensure_dataset(args.data_dir, kind, n, seed) for role, n, seed in (
         ("train", args.trajectories, 0), ("new", args.live_trajectories, 1),
@@ -356,7 +357,7 @@ def main() -> None:
 
     for kind in args.datasets:
         datasets.append(sweep_dataset(kind, args, save))
-    result = {"complete": True,"plant": "nominal", "noise": "none", "payload": "none",
+    result = {"complete": True, "plant": "nominal", "noise": "none", "payload": "none",
               "args": args_record,
               "protocols": {"shuffled_row_test": PayloadDataModule(split="shuffled_rows").protocol,
                             "new_trajectories": "new trajectories (seed 1), none seen in"

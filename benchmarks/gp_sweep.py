@@ -52,6 +52,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import logging
 import sys
 import time
@@ -65,7 +66,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import update_readme, write_result
+from _common import RESULTS, update_readme, write_result
 from gp import BATCH_SIZE, CONJUGATE_LR, CONJUGATE_NGD_LR, LEARNING_RATE, REPO, ensure_dataset
 
 from torch_payload.datasets import EFFORT_COLUMNS, WRENCH_COLUMNS
@@ -105,8 +106,13 @@ def _scores(
 
 
 def sweep_dataset(kind: str, args: argparse.Namespace,
-                  save: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
-    """One dataset's sweep; ``save(partial)`` after every model (a crash keeps what ran)."""
+                  save: Callable[[dict[str, Any]], None] | None = None,
+                  done: list[dict[str, Any]] | None = None) -> dict[str, Any]:
+    """One dataset's sweep; ``save(partial)`` after every model (a crash keeps what ran).
+    ``done``: rows of an earlier, stopped run of the same arguments (``--resume``); a model
+    whose row and checkpoint are there is not trained again."""
+    earlier = {(r["model_kind"], r["model"]): r for r in done or []
+               if Path(r["checkpoint"]).exists() or (REPO / r["checkpoint"]).exists()}
     paths = {role: ensure_dataset(args.data_dir, kind, n, seed) for role, n, seed in (
         ("train", args.trajectories, 0), ("new", args.live_trajectories, 1),
         ("selection", args.val_trajectories, 2))}
@@ -121,6 +127,15 @@ def sweep_dataset(kind: str, args: argparse.Namespace,
                                             test_fraction=1.0, seed=args.seed)
                           for role in ("new", "selection"))
         for k in range(1, args.models + 1):
+            if (model_kind, f"Model_{k}") in earlier:
+                row = earlier[(model_kind, f"Model_{k}")]
+                rows.append(row)
+                r2_sel = row["selection_trajectories"]["r2"]
+                if model_kind not in best or r2_sel > best[model_kind][0]:
+                    ckpt = Path(row["checkpoint"])
+                    best[model_kind] = (r2_sel, ckpt if ckpt.is_absolute() else REPO / ckpt, k)
+                print(f"{kind:<13} {model_kind:<6} Model_{k:<2} from the earlier run", flush=True)
+                continue
             n_rows = round(k * args.size / args.models)
             num_inducing = max(1, round(args.inducing_fraction * n_rows))
             conjugate = args.variational == "conjugate"
@@ -338,6 +353,9 @@ def main() -> None:
     p.add_argument("--no-readme", action="store_true", help="do not update the README")
     p.add_argument("--name", default="gp_sweep",
                    help="results/NAME.json and the README block NAME (default gp_sweep)")
+    p.add_argument("--resume", action="store_true",
+                   help="go on from results/NAME.json of a stopped run with the same"
+                   " arguments: its models (rows and checkpoints) are kept, the rest trained")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     logging.getLogger("lightning.pytorch").setLevel(logging.WARNING)
@@ -346,8 +364,20 @@ def main() -> None:
     warnings.filterwarnings("ignore", ".*treespec, LeafSpec.*")
     pl.seed_everything(args.seed, verbose=False)
     t0 = time.perf_counter()
-    args_record = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}
+    args_record = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()
+                   if k != "resume"}
     datasets: list[dict[str, Any]] = []
+    earlier: dict[str, list[dict[str, Any]]] = {}
+    if args.resume:
+        stopped = json.loads((RESULTS / f"{args.name}.json").read_text())
+        differ = {k: (stopped["args"].get(k), v) for k, v in args_record.items()
+                  if k not in ("no_readme", "datasets") and stopped["args"].get(k) != v}
+        if differ:
+            raise SystemExit(f"--resume: results/{args.name}.json ran with other arguments"
+                             f" (earlier, now): {differ}")
+        earlier = {ds["dataset"]: ds["models"] for ds in stopped["datasets"]}
+        # The stopped run's time counts: wall_s is the whole sweep's.
+        t0 -= stopped.get("wall_s", 0.0)
 
     def save(partial: dict[str, Any]) -> None:
         # Written after every model, marked incomplete: hours of training survive a crash.
@@ -356,7 +386,7 @@ def main() -> None:
                                  "datasets": [*datasets, partial]})
 
     for kind in args.datasets:
-        datasets.append(sweep_dataset(kind, args, save))
+        datasets.append(sweep_dataset(kind, args, save, earlier.get(kind)))
     result = {"complete": True, "plant": "nominal", "noise": "none", "payload": "none",
               "args": args_record,
               "protocols": {"shuffled_row_test": PayloadDataModule(split="shuffled_rows").protocol,

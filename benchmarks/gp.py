@@ -2,6 +2,7 @@
 
     nice .venv/bin/python benchmarks/gp.py [--rows 7000] [--steps 1500] [--gpy-iters 1000]
         [--gpy-independent-iters 200] [--skip-gpy] [--skip-latency | --latency-only]
+        [--lr 0.1] [--lr-schedule constant|cosine] [--batch-size 256] [--resolve-every 0]
 
 Needs GPy (``pip install GPy``, an optional benchmark dependency) unless ``--skip-gpy``.
 
@@ -44,6 +45,15 @@ independent's 1.114 and Adam's 1.053).
 points), ``GPModule(variational="natural")``; it was not faster here either (measured
 2026-12-17, load 2.4: held-out RMSE 2.34 after 25 steps, 2.11 after 325 steps / 38 s CPU,
 0.11 s a step against Adam's 0.06; stopped there).
+Also tried for the adam recipe, to reach GPy's RMSE in fewer CPU seconds (measured
+2026-12-17, load 2, one thread, ``--gpy-from``; first reach of 1.114, CPU s / step):
+``--lr-schedule cosine`` (``GPModule(lr_schedule="cosine")``) over 1,500 steps 63 s /
+1,175, over 1,000 steps never (1.30 at the end), over 1,000 steps from ``--lr 0.2`` never
+(1.15); ``--batch-size 128`` 69 s / 1,875 (a step 37 ms against 49 ms at 256: the cost is
+mostly K_ZZ's factor and its gradient, O(T M^3), not the batch, while progress per step
+falls); ``--resolve-every 100`` (q(u) and the noise set to their closed-form optimum over
+all rows every 100 Adam steps) 74 s / 1,200. The constant rate 0.1 at 256 rows stays the
+recipe: the held-out RMSE is limited by how fast the kernel and inducing points move.
 ``--gpy-from results/gp.json`` reuses GPy's results of an earlier run on the same rows
 (checked) instead of refitting GPy; the table marks them "recorded run".
 
@@ -78,6 +88,7 @@ from _common import update_readme, write_result
 
 from torch_payload.datasets import read_dataset
 from torch_payload.lightning import PayloadDataModule
+from torch_payload.lightning.modules import LR_SCHEDULES, lr_scheduler
 from torch_payload.models import (
     FastSVGP,
     GPPredictor,
@@ -174,6 +185,8 @@ def train_svgp(
     ngd_lr: float | None = None,
     seed: int = 0,
     reference_elbo: bool = False,
+    schedule: str = "constant",
+    resolve_every: int = 0,
 ) -> list[dict[str, Any]]:
     """Adam on the mini-batch ELBO of an initialised ``gp``; ``evaluate`` every
     ``eval_every`` steps (and at the end) with the clocks stopped. With ``ngd_lr`` (a
@@ -200,6 +213,7 @@ def train_svgp(
         [torch.optim.Adam(gp.parameters(), lr=lr)] if ngd_lr is None else
         [gpytorch.optim.NGD(svgp.variational_parameters(), num_data=n, lr=ngd_lr),
          torch.optim.Adam(svgp.hyperparameters(), lr=lr)])
+    scheds = [lr_scheduler(opts[-1], schedule, steps)]
     g = torch.Generator().manual_seed(seed)
     order, pos = torch.randperm(n, generator=g), 0
     trace: list[dict[str, Any]] = []
@@ -217,6 +231,11 @@ def train_svgp(
         loss.backward()
         for opt in opts:
             opt.step()
+        for sched in scheds:
+            sched.step()
+        if resolve_every and (step == 1 or step % resolve_every == 0):
+            svgp.conjugate_update(svgp.conjugate_statistics(xs, ys), n)
+            svgp.base_strategy._clear_cache()
         cpu += time.process_time() - c0
         wall += time.perf_counter() - w0
         if step % eval_every == 0 or step == steps:
@@ -410,18 +429,22 @@ def compare_with_gpy(args: argparse.Namespace) -> dict[str, Any]:
     reference: dict[str, Any] | None = None
     if args.recipe == "adam":
         trace = train_svgp(gp, x, y, steps=args.steps, evaluate=evaluate,
-                           eval_every=args.eval_every, seed=args.seed)
+                           eval_every=args.eval_every, seed=args.seed, lr=args.lr,
+                           schedule=args.lr_schedule, batch_size=args.batch_size,
+                           resolve_every=args.resolve_every)
         how = "Adam, mini-batch ELBO (computed directly: MultitaskSVGP.elbo)"
         if gp_reference is not None:
             print("ours again, on GPyTorch's VariationalELBO (side by side):", flush=True)
             ref_trace = train_svgp(gp_reference, x, y, steps=args.steps, evaluate=evaluate,
-                                   eval_every=args.eval_every, seed=args.seed,
-                                   reference_elbo=True)
+                                   eval_every=args.eval_every, seed=args.seed, lr=args.lr,
+                                   reference_elbo=True, schedule=args.lr_schedule,
+                                   batch_size=args.batch_size)
             reference = {"elbo": "GPyTorch VariationalELBO", "cpu_s": ref_trace[-1]["cpu_s"],
                          "wall_s": ref_trace[-1]["wall_s"], "trace": ref_trace}
     elif args.recipe == "natural":
         trace = train_svgp(gp, x, y, steps=args.steps, evaluate=evaluate,
-                           eval_every=args.eval_every, ngd_lr=args.ngd_lr, seed=args.seed)
+                           eval_every=args.eval_every, ngd_lr=args.ngd_lr, seed=args.seed,
+                           lr=args.lr, schedule=args.lr_schedule, batch_size=args.batch_size)
         how = (f"NGD (step {args.ngd_lr}) on q(u), Adam on the rest, mini-batch ELBO (GPModule "
                "variational='natural')")
     else:
@@ -434,8 +457,9 @@ def compare_with_gpy(args: argparse.Namespace) -> dict[str, Any]:
     final = trace[-1]
     ours = {"library": "torch_payload (GPyTorch SVGP)", "model": "6 independent outputs, ARD-RBF"
             f" each, own inducing points and noise; float32; {how}", "recipe": args.recipe,
-            "steps": args.steps, "batch_size": BATCH_SIZE,
-            "lr": args.hyper_lr if args.recipe == "conjugate" else LEARNING_RATE,
+            "steps": args.steps, "batch_size": args.batch_size,
+            "lr": args.hyper_lr if args.recipe == "conjugate" else args.lr,
+            "lr_schedule": args.lr_schedule,
             "ngd_lr": args.ngd_lr if args.recipe == "natural" else None,
             "hyper_inducing": args.hyper_inducing if args.recipe == "conjugate" else None,
             "kmeans_cpu_s": init_cpu, "cpu_s": final["cpu_s"], "wall_s": final["wall_s"],
@@ -614,6 +638,15 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=None,
                    help="our steps (default: 1500 Adam steps, or 600 of the small model)")
     p.add_argument("--eval-every", type=int, default=25)
+    p.add_argument("--batch-size", type=int, default=BATCH_SIZE,
+                   help=f"rows per Adam step, adam and natural recipes (default {BATCH_SIZE})")
+    p.add_argument("--resolve-every", type=int, default=0,
+                   help="adam recipe: every this many steps (and after the first) set q(u)"
+                   " and the noise to their closed-form optimum over all rows (0: never)")
+    p.add_argument("--lr", type=float, default=LEARNING_RATE,
+                   help=f"Adam's rate, adam and natural recipes (default {LEARNING_RATE})")
+    p.add_argument("--lr-schedule", choices=LR_SCHEDULES, default="constant",
+                   help="Adam's rate over the steps (GPModule's lr_schedule; adam recipe)")
     p.add_argument("--gpy-iters", type=int, default=1000,
                    help="L-BFGS-B iterations of the shared GPy model (GPy's default 1000)")
     p.add_argument("--gpy-independent-iters", type=int, default=200,

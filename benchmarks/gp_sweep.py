@@ -73,6 +73,9 @@ from torch_payload.datasets import EFFORT_COLUMNS, WRENCH_COLUMNS
 from torch_payload.lightning import EffortGP, PayloadDataModule, SerialModule, WrenchGP
 
 MODELS = {"effort": (EffortGP, EFFORT_COLUMNS), "wrench": (WrenchGP, WRENCH_COLUMNS)}
+#: ``--prior``: the feature set each model kind needs with a physics prior (the prior
+#: needs q, qd, qdd among the inputs; the study's wrench features have no qd).
+PRIOR_FEATURES = {"effort": "effort", "wrench": "wrench_qd"}
 METRICS = ("mae", "mse", "rmse", "r2")
 STUDY_CSV = REPO.parent / "shared" / "reference" / "study_results.csv"
 #: The conjugate recipe's small model: at most this many inducing points (the study-size
@@ -122,11 +125,12 @@ def sweep_dataset(kind: str, args: argparse.Namespace,
     best: dict[str, tuple[float, Path, int]] = {}
     for model_kind, (cls, columns) in MODELS.items():
         # Whole files as test sets; one per model kind (a data module serves one feature set).
-        new_dm, sel_dm = (PayloadDataModule(str(paths[role]), features=model_kind,
+        features = model_kind if args.prior == "none" else PRIOR_FEATURES[model_kind]
+        new_dm, sel_dm = (PayloadDataModule(str(paths[role]), features=features,
                                             split="trajectory", val_fraction=0.0,
                                             test_fraction=1.0, seed=args.seed)
                           for role in ("new", "selection"))
-        for k in range(1, args.models + 1):
+        for k in args.model_indices or range(1, args.models + 1):
             if (model_kind, f"Model_{k}") in earlier:
                 row = earlier[(model_kind, f"Model_{k}")]
                 rows.append(row)
@@ -139,7 +143,7 @@ def sweep_dataset(kind: str, args: argparse.Namespace,
             n_rows = round(k * args.size / args.models)
             num_inducing = max(1, round(args.inducing_fraction * n_rows))
             conjugate = args.variational == "conjugate"
-            dm = PayloadDataModule(str(paths["train"]), features=model_kind,
+            dm = PayloadDataModule(str(paths["train"]), features=features,
                                    split="shuffled_rows", val_fraction=0.0, test_fraction=0.2,
                                    subsample=n_rows, seed=args.seed,
                                    batch_size=CONJUGATE_BATCH_ROWS if conjugate else BATCH_SIZE)
@@ -148,11 +152,11 @@ def sweep_dataset(kind: str, args: argparse.Namespace,
                              hyper_inducing=min(HYPER_INDUCING, num_inducing),
                              hyper_steps=args.hyper_steps, lr=CONJUGATE_LR,
                              ngd_lr=CONJUGATE_NGD_LR, plot_trajectory=None,
-                             kmeans_seed=args.seed)
+                             kmeans_seed=args.seed, features=features, prior=args.prior)
                 trainer = _trainer(-1, args.epochs)
             else:
                 module = cls(num_inducing=num_inducing, lr=LEARNING_RATE, plot_trajectory=None,
-                             kmeans_seed=args.seed)
+                             kmeans_seed=args.seed, features=features, prior=args.prior)
                 trainer = _trainer(args.steps)
             t0 = time.perf_counter()
             trainer.fit(module, datamodule=dm)
@@ -163,6 +167,7 @@ def sweep_dataset(kind: str, args: argparse.Namespace,
             ckpt = ckpt_dir / f"{model_kind}_model{k}.ckpt"
             trainer.save_checkpoint(ckpt)
             row = {"dataset": kind, "model_kind": model_kind, "model": f"Model_{k}",
+                   "features": features, "prior": args.prior,
                    "subsample_rows": n_rows, "num_inducing": num_inducing,
                    "variational": args.variational,
                    "steps": args.hyper_steps * args.epochs if conjugate else args.steps,
@@ -249,6 +254,9 @@ def markdown(result: dict[str, Any]) -> str:
         f" {a['live_trajectories']} new trajectories; gripper only, no noise, nominal plant."
         + (" The study's sizes (7,000 ... 70,000 rows of 1,000 trajectories)." if study_like
            else " The study's models had 7,000 ... 70,000 rows from 1,000 trajectories.")
+        + ("" if a.get("prior", "none") == "none" else
+           f" GP mean: the `{a['prior']}` physics prior (the wrench model on `wrench_qd`, the"
+           " study's features and qd, which the prior needs); the study's models had none.")
         + " The study columns are its Model_k. *train s*: wall seconds of the fit (one"
         " thread), data subsampling and k-means included.",
         "",
@@ -256,7 +264,8 @@ def markdown(result: dict[str, Any]) -> str:
     if not result.get("complete", True):
         done = sum(len(ds["models"]) for ds in result["datasets"])
         lines += [f"**Incomplete run**: it stopped after {done} of"
-                  f" {2 * a['models'] * len(a['datasets'])} models"
+                  f" {2 * len(a.get('model_indices') or range(a['models'])) * len(a['datasets'])}"
+                  " models"
                   f" ({result.get('wall_s', 0) / 60:.0f} min); the tables hold what ran.", ""]
     for ds in result["datasets"]:
         for model_kind in MODELS:
@@ -336,6 +345,12 @@ def main() -> None:
                    help="conjugate: small-model steps per epoch")
     p.add_argument("--epochs", type=int, default=1, help="conjugate: epochs per model")
     p.add_argument("--models", type=int, default=10, help="models per dataset and kind")
+    p.add_argument("--model-indices", type=int, nargs="+", default=None,
+                   help="train only these of the models 1..--models (e.g. 10: the largest)")
+    p.add_argument("--prior", choices=["none", "rigid_body", "rigid_body_calibrated"],
+                   default="none",
+                   help="the GPs' mean (default none: the study's); with a prior the wrench"
+                   " model takes the wrench_qd features, which the prior needs")
     p.add_argument("--inducing-fraction", type=float, default=0.03)
     p.add_argument("--steps", type=int, default=600, help="adam: Adam steps per model")
     p.add_argument("--datasets", nargs="+", default=["cartesian", "cartesian_oc"])
@@ -370,8 +385,10 @@ def main() -> None:
     earlier: dict[str, list[dict[str, Any]]] = {}
     if args.resume:
         stopped = json.loads((RESULTS / f"{args.name}.json").read_text())
-        differ = {k: (stopped["args"].get(k), v) for k, v in args_record.items()
-                  if k not in ("no_readme", "datasets") and stopped["args"].get(k) != v}
+        # an argument the stopped run did not have yet had its default
+        differ = {k: (stopped["args"].get(k, p.get_default(k)), v)
+                  for k, v in args_record.items() if k not in ("no_readme", "datasets")
+                  and stopped["args"].get(k, p.get_default(k)) != v}
         if differ:
             raise SystemExit(f"--resume: results/{args.name}.json ran with other arguments"
                              f" (earlier, now): {differ}")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from pathlib import Path
 
@@ -135,3 +136,46 @@ def test_natural_checkpoint_reloads_and_predicts(
     assert loaded.variational == "natural" and loaded.gp.svgp.natural_gradient
     x, _ = dm.train_arrays()
     torch.testing.assert_close(loaded.predict(x[:20])[0], model.predict(x[:20])[0])
+
+
+@pytest.mark.parametrize("variational", ["adam", "natural"])
+def test_cosine_schedule_decays_adam_to_zero_at_the_last_step(
+    variational: str, tiny_path: Path, make_trainer: Callable[..., pl.Trainer]
+) -> None:
+    """lr_schedule='cosine': Adam's rate follows half a cosine over max_steps, under
+    Lightning's automatic ('adam') and manual ('natural') optimization alike; NGD's step
+    is left alone."""
+    pl.seed_everything(0, verbose=False)
+    dm = PayloadDataModule(str(tiny_path), subsample=400, batch_size=100, val_fraction=0.2,
+                           test_fraction=0.2)
+    model = EffortGP(num_inducing=8, variational=variational, lr=0.08, ngd_lr=0.1,
+                     lr_schedule="cosine", plot_trajectory=None)
+    seen: list[float] = []
+
+    class Rates(pl.Callback):
+        def on_train_batch_start(self, trainer: pl.Trainer, *args: object) -> None:
+            seen.append(trainer.optimizers[-1].param_groups[0]["lr"])
+
+    steps = 6
+    trainer = make_trainer(max_steps=steps, limit_val_batches=0, callbacks=[Rates()])
+    trainer.fit(model, datamodule=dm)
+    # Manual optimization counts NGD's and Adam's steps: max_steps=6 is 3 batches.
+    batches = steps if variational == "adam" else steps // 2
+    expected = [0.04 * (1 + math.cos(math.pi * k / batches)) for k in range(batches)]
+    assert seen == pytest.approx(expected, rel=1e-12)
+    assert trainer.optimizers[-1].param_groups[0]["lr"] == pytest.approx(0.0, abs=1e-12)
+    if variational == "natural":
+        assert trainer.optimizers[0].param_groups[0]["lr"] == 0.1
+
+
+def test_lr_schedule_refusals(tiny_path: Path, make_trainer: Callable[..., pl.Trainer]) -> None:
+    with pytest.raises(ValueError, match=r"lr_schedule: expected one of \['constant', 'cosine'\]"):
+        EffortGP(lr_schedule="linear")
+    with pytest.raises(ValueError, match="'conjugate' solves q\\(u\\) in closed form"):
+        EffortGP(variational="conjugate", lr_schedule="cosine")
+    dm = PayloadDataModule(str(tiny_path), subsample=200, batch_size=100, val_fraction=0.2,
+                           test_fraction=0.2)
+    model = EffortGP(num_inducing=8, lr_schedule="cosine", plot_trajectory=None)
+    trainer = make_trainer(max_steps=-1, max_epochs=-1, limit_val_batches=0)
+    with pytest.raises(ValueError, match=r"needs a finite run: set trainer\.max_steps"):
+        trainer.fit(model, datamodule=dm)

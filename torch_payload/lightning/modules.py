@@ -121,6 +121,33 @@ __all__ = ["VARIATIONAL_MODES", "EffortGP", "GPModule", "WrenchGP"]
 
 #: The training means of :class:`GPModule` (its ``variational`` argument).
 VARIATIONAL_MODES = ("adam", "natural", "conjugate")
+#: ``GPModule(lr_schedule=...)``: Adam's learning rate over the run.
+LR_SCHEDULES = ("constant", "cosine")
+
+
+def lr_scheduler(
+    optimizer: torch.optim.Optimizer, schedule: str, total_steps: int
+) -> torch.optim.lr_scheduler.LambdaLR:
+    """Adam's learning rate over ``total_steps`` steps (one ``step()`` after each):
+    ``"constant"``, or ``"cosine"``: half a cosine from the set rate down to zero at the
+    last step (Loshchilov & Hutter, SGDR, ICLR 2017, without restarts). A constant rate of
+    0.1 leaves the SVGP's held-out RMSE swinging by 15 % between evaluations; the decay lets
+    it settle at the end of a fixed budget."""
+    if schedule not in LR_SCHEDULES:
+        raise ValueError(f"lr_schedule: expected one of {list(LR_SCHEDULES)}, got {schedule!r}")
+    if schedule == "cosine" and (not isinstance(total_steps, int) or total_steps < 1):
+        raise ValueError(
+            f"lr_schedule='cosine' needs a finite number of steps (max_steps or max_epochs),"
+            f" got {total_steps!r}"
+        )
+    n = max(int(total_steps), 1)
+
+    def factor(step: int) -> float:
+        if schedule == "constant":
+            return 1.0
+        return 0.5 * (1.0 + math.cos(math.pi * min(step, n) / n))
+
+    return torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
 
 _log = logging.getLogger(__name__)
 
@@ -208,6 +235,10 @@ class GPModule(pl.LightningModule):
             data module's ``base_frame`` and ``sensor_frame``.
         calibrate_std: recalibrate the predictive std on the validation rows at every
             validation during fit (module doc); ``False``: leave it as it is.
+        lr_schedule: Adam's learning rate over the run (:func:`lr_scheduler`):
+            ``"constant"`` (the default) or ``"cosine"`` (down to zero at the run's last
+            step; needs ``max_steps`` or ``max_epochs``). ``"adam"`` and ``"natural"``
+            only (NGD's step stays ``ngd_lr``).
     """
 
     #: Preset used when ``features`` is not given.
@@ -239,6 +270,7 @@ class GPModule(pl.LightningModule):
         hyper_steps: int = 500,
         hyper_batch_size: int = 1024,
         calibrate_std: bool = True,
+        lr_schedule: str = "constant",
     ) -> None:
         super().__init__()
         self.save_hyperparameters()
@@ -257,6 +289,16 @@ class GPModule(pl.LightningModule):
                             ("hyper_batch_size", hyper_batch_size)):
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name}: expected an int >= 1, got {value!r}")
+        if lr_schedule not in LR_SCHEDULES:
+            raise ValueError(
+                f"lr_schedule: expected one of {list(LR_SCHEDULES)}, got {lr_schedule!r}"
+            )
+        if lr_schedule != "constant" and variational == "conjugate":
+            raise ValueError(
+                f"lr_schedule={lr_schedule!r} schedules the Adam steps of variational='adam'"
+                " or 'natural'; 'conjugate' solves q(u) in closed form each epoch (use"
+                " lr_schedule: constant)"
+            )
         self.variational = variational
         self.hparams["variational"] = variational
         spec = features if features is not None else self.default_features
@@ -435,15 +477,40 @@ class GPModule(pl.LightningModule):
         lr = float(self.hparams["lr"])
         if self.variational == "conjugate":
             return None  # the small model's optimizers live in its own loop
+        schedule = str(self.hparams.get("lr_schedule", "constant"))
         if self.automatic_optimization:
-            return torch.optim.Adam(self.gp.parameters(), lr=lr)
+            adam = torch.optim.Adam(self.gp.parameters(), lr=lr)
+            if schedule == "constant":
+                return adam
+            return {"optimizer": adam, "lr_scheduler": {
+                "scheduler": lr_scheduler(adam, schedule, self._total_steps()),
+                "interval": "step"}}
         import gpytorch
 
         ngd = gpytorch.optim.NGD(
             self.gp.svgp.variational_parameters(), num_data=max(int(self.num_data), 1),
             lr=float(self.hparams["ngd_lr"]),
         )
-        return [ngd, torch.optim.Adam(self.gp.svgp.hyperparameters(), lr=lr)]
+        adam = torch.optim.Adam(self.gp.svgp.hyperparameters(), lr=lr)
+        if schedule == "constant":
+            return [ngd, adam]
+        # manual optimization: the training step steps the scheduler
+        return [ngd, adam], [lr_scheduler(adam, schedule, self._total_steps())]
+
+    def _total_steps(self) -> int:
+        """The run's training batches, for a schedule that ends with it."""
+        total = self.trainer.estimated_stepping_batches
+        if not math.isfinite(total):
+            raise ValueError(
+                f"lr_schedule={self.hparams['lr_schedule']!r} needs a finite run: set"
+                " trainer.max_steps or trainer.max_epochs"
+            )
+        max_steps = self.trainer.max_steps
+        if not self.automatic_optimization and max_steps > 0:
+            # Under manual optimization Lightning's step counts every optimizer.step():
+            # NGD and Adam make two a batch, so max_steps ends the run after half as many.
+            total = min(total, math.ceil(max_steps / 2))
+        return int(total)
 
     # ------------------------------------------------------------------ steps
 
@@ -469,6 +536,10 @@ class GPModule(pl.LightningModule):
                 self.manual_backward(loss)
                 for opt in optimizers:
                     opt.step()
+                schedulers = self.lr_schedulers()
+                for sched in schedulers if isinstance(schedulers, list) else [schedulers]:
+                    if isinstance(sched, torch.optim.lr_scheduler.LambdaLR):  # ours only
+                        sched.step()
                 # GPyTorch memoises q(u) during the forward; a natural distribution's memo
                 # holds values computed before this step, which a fast predictor built now
                 # (in train mode) would read. Drop it.

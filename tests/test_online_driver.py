@@ -26,6 +26,7 @@ from torch_payload.signal import (
     StreamingLowpass,
     causal_lowpass,
     filter_variance_inflation,
+    start_up_time,
 )
 from torch_payload.sim import GenerationConfig, generate_dataset
 from torch_payload.sim.robot import default_urdf_path
@@ -511,3 +512,83 @@ def test_a_static_recording_is_named(rec: dict[str, Path], tmp_path: Path) -> No
     assert any(n.startswith("static or nearly static recording") for n in run.notes)
     moving = run_online(rec["box"], calibration=rec["cal"])
     assert not any("static" in n for n in moving.notes)
+
+
+def test_start_up_time_is_when_a_first_sample_error_has_decayed() -> None:
+    """The filter started at rest on a first sample off by 1, then fed 0: the streaming
+    filter (its own implementation) is above 1 % until start_up_time, not after it."""
+    rate, cutoff = 125.0, 10.0
+    t_s = start_up_time(rate, cutoff)
+    lp = StreamingLowpass(1, rate, cutoff, start="rest")
+    y = np.array([lp([1.0 if k == 0 else 0.0])[0] for k in range(200)])
+    k = round(t_s * rate)
+    assert abs(y[k - 1]) > 0.01 and np.all(np.abs(y[k:]) <= 0.01), (k, y[k - 2 : k + 2])
+    assert 0.1 < t_s < 0.3 and start_up_time(rate, None) == 0.0
+    assert start_up_time(rate, cutoff, tol=0.1) < t_s
+
+
+@pytest.fixture(scope="module")
+def restarted(tmp_path_factory: pytest.TempPathFactory) -> tuple[Dataset, Path]:
+    """Three 5 s excitations holding the box (``realistic`` noise) as a parallel-filtered
+    GP route hands them on: every signal through the GPs' causal low-pass, restarted at rest
+    on each trajectory's first sample, whose wrench is 0.6 N off (one noisy sample: the
+    effort noise through the wrench model); and a gripper-only calibration."""
+    from torch_payload.models.features import InputPreprocessing
+
+    root = tmp_path_factory.mktemp("restarted")
+    path = root / "box3.parquet"
+    generate_dataset(GenerationConfig(dataset="excitation", trajectories=3, seed=46,
+                                      payload=BOX, noise="realistic",
+                                      excitation_duration=5.0), path, progress=False)
+    ds = read_dataset(path)
+    frame = ds.frame.copy()
+    tid = frame["trajectory_id"].to_numpy()
+    first = np.flatnonzero(np.r_[True, tid[1:] != tid[:-1]])
+    frame.loc[frame.index[first], "fz"] += 0.6
+    prep = InputPreprocessing("parallel")
+    out = Dataset(prep.apply(frame, ds.metadata.sample_rate_hz), ds.metadata)
+    return out, _record(root, "cal", "none", "realistic", 47, 8.0)
+
+
+def test_a_hold_after_each_start_keeps_a_restarted_filter_from_alarming(
+    restarted: tuple[Dataset, Path],
+) -> None:
+    """The start-up transient at each trajectory's start is no change of the body: without
+    a hold the detector takes it for one; held for the filter's start-up time, no alarm,
+    and the mass is as right."""
+    from torch_payload.models.features import InputPreprocessing
+
+    ds, cal = restarted
+    prep = InputPreprocessing("parallel")
+    hold = start_up_time(ds.metadata.sample_rate_hz, prep.cutoff_hz, prep.order)
+    plain = run_online(ds, calibration=cal)
+    held = run_online(ds, calibration=cal, hold_after_start_s=hold)
+    assert plain.false_alarms >= 1, plain.alarms
+    assert held.alarms == [], held.alarms
+    assert held.convergence[0]["final_mass_error_pct"] < 1.0, held.convergence
+    with pytest.raises(ValueError, match="hold_after_start_s: expected seconds >= 0"):
+        run_online(ds, calibration=cal, hold_after_start_s=-1.0)
+
+
+def test_a_swap_at_a_recording_start_is_still_detected_after_the_hold(
+    rec: dict[str, Path],
+) -> None:
+    run = run_online([rec["a_r"], rec["b_r"]], calibration=rec["cal_r"],
+                     hold_after_start_s=0.2)
+    (det,) = run.detections
+    assert det["delay_s"] is not None and 0.2 <= det["delay_s"] < 0.5, det
+    assert run.false_alarms == 0
+
+
+def test_com_across_gravity_is_the_error_off_the_gravity_line(rec: dict[str, Path]) -> None:
+    run = run_online(rec["b_r"], calibration=rec["cal_r"])
+    u = np.array([0.3, -0.2, 0.93])
+    run.score_com_across_gravity(u)
+    (seg,) = run.convergence
+    body = run.truth[0][2]
+    assert body is not None
+    d = run.com()[-1] - body.com.numpy()
+    expected = 1000 * np.linalg.norm(np.cross(d, u / np.linalg.norm(u)))
+    assert seg["final_com_across_gravity_error_mm"] == pytest.approx(expected, rel=1e-9)
+    assert seg["final_com_across_gravity_error_mm"] <= seg["final_com_error_mm"] + 1e-12
+    assert "across gravity" in run.summary()

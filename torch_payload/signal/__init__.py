@@ -6,7 +6,12 @@
   recording or one sample at a time (:class:`StreamingLowpass`), for online estimation.
 """
 
-from torch_payload.signal.causal import StreamingLowpass, causal_lowpass, filter_variance_inflation
+from torch_payload.signal.causal import (
+    StreamingLowpass,
+    causal_lowpass,
+    filter_variance_inflation,
+    start_up_time,
+)
 from torch_payload.signal.zero_phase import (
     DEFAULT_CUTOFF_HZ,
     DEFAULT_ORDER,
@@ -28,4 +33,5 @@ __all__ = [
     "lowpass",
     "lowpass_padlen",
     "lowpass_segments",
+    "start_up_time",
 ]

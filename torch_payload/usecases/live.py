@@ -729,7 +729,7 @@ def run_live(
               f"from the payload's mass and centre of mass (freeing them inflates the std of "
               f"m, m c {inflation:.0f}x; at most {OFFSET_MAX_INFLATION:g}x counts as "
               "separated)")
-    unseen, unseen_note, _ = unseparated_unknowns(ds, offsets_known=offsets_known,
+    unseen, unseen_note, seen_motion = unseparated_unknowns(ds, offsets_known=offsets_known,
                                                   robot=robot, base_frame=base_frame,
                                                   sensor_frame=sensor_frame)
     if offsets_known:
@@ -848,9 +848,16 @@ def run_live(
             entry["ols_offsets_estimated"] = scored(_ols_payload(res[key], Y_k, offsets=True))
             result.payload_identified[name] = entry
     if identify:
+        from torch_payload.signal import start_up_time
+
         result.online = _online(ds, res["serial_isolated"], cal_path, robot, frames,
                                 offsets_known=offsets_known, motion_note=unseen_note,
-                                ds_gp=ds_gp)
+                                ds_gp=ds_gp, hold_s=start_up_time(
+                                    rate, prep.cutoff_hz, prep.order)
+                                if prep.filters_targets else 0.0)
+        if "m c along gravity" in unseen:
+            for run in result.online.values():
+                run.score_com_across_gravity(seen_motion.gravity_dir)
     from torch_payload.datasets.io import write_atomically
 
     text = json.dumps(result.to_dict(), indent=1).encode()
@@ -921,7 +928,7 @@ def _training_tare_notes(wrench: Any, tare: str, noise: str) -> list[str]:
 
 def _online(ds: Dataset, isolated: torch.Tensor, cal_path: Path, robot: str | None,
             frames: tuple[str, str], *, offsets_known: bool, motion_note: str,
-            ds_gp: Dataset | None = None) -> dict[str, Any]:
+            ds_gp: Dataset | None = None, hold_s: float = 0.0) -> dict[str, Any]:
     """The online estimator over the live stream: the F/T route with the calibrated gripper,
     and the GP-isolated payload wrench (the wrench column replaced by it, no gripper left to
     subtract; on ``ds_gp``, the recording as the GPs saw it, which parallel filtering
@@ -946,8 +953,13 @@ def _online(ds: Dataset, isolated: torch.Tensor, cal_path: Path, robot: str | No
     runs = {
         "F/T, calibrated gripper subtracted": run_online(ds, calibration=cal, **kw),
         "the GP-isolated payload wrench (std without the GPs' error)": run_online(
-            iso, calibration=cal, phi_gripper=nothing, **kw),
+            iso, calibration=cal, phi_gripper=nothing, hold_after_start_s=hold_s, **kw),
     }
+    if hold_s > 0:
+        runs["the GP-isolated payload wrench (std without the GPs' error)"].notes.append(
+            f"change detector held {hold_s * 1e3:.0f} ms after each trajectory's start: the "
+            "GPs' filters restart there at rest on one noisy sample, a start-up transient "
+            "in the isolated wrench that is no change of the payload")
     what = ("F/T offsets known after the tare: fixed at zero (prior std "
             f"{KNOWN_OFFSET_STD[0]:g} N, {KNOWN_OFFSET_STD[3]:g} N m), not estimated"
             if offsets_known else "F/T offsets estimated (no tare)")

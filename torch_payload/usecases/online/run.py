@@ -137,6 +137,28 @@ class OnlineRun:
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.where(m > 0, self.estimate[:, 1:4] / m, np.nan)
 
+    def score_com_across_gravity(self, gravity_dir: Sequence[float]) -> None:
+        """Score the centre of mass across gravity too, for a motion that does not turn the
+        sensor against gravity (``gravity_dir`` (3,): gravity's direction in the sensor
+        frame, MF axes, e.g. :attr:`Motion.gravity_dir
+        <torch_payload.usecases.identify.Motion.gravity_dir>`): the centre of mass along
+        it is then not in the data (the estimate there is its prior), as the batch route
+        scores it. Adds ``com_across_gravity_5mm_s`` and
+        ``final_com_across_gravity_error_mm`` to each :attr:`convergence` segment with a
+        true centre of mass; :meth:`summary` prints them."""
+        u = np.asarray(gravity_dir, dtype=np.float64)
+        u = u / np.linalg.norm(u)
+        com = self.com()
+        for (t0, t1, body), seg in zip(self.truth, self.convergence, strict=True):
+            if body is None or float(body.mass) <= 0:
+                continue
+            sel = (self.t >= t0) & (self.t < t1)
+            d = com[sel] - body.com.numpy()
+            err = 1000 * np.linalg.norm(d - (d @ u)[:, None] * u, axis=1)
+            seg[f"com_across_gravity_{COM_TOLERANCE_MM:g}mm_s"] = time_to_stay_within(
+                self.t[sel], err, COM_TOLERANCE_MM, t0)
+            seg["final_com_across_gravity_error_mm"] = float(err[-1])
+
     def truth_at(self) -> tuple[_Array, _Array]:
         """Per update: the true mass (N,) [kg] and centre of mass (N, 3) [m] (NaN unknown)."""
         n = len(self.t)
@@ -216,11 +238,16 @@ class OnlineRun:
                 return "n/a" if not scored else ("not reached" if v is None else f"{v:.2f} s")
             tr = seg.get("truth")
             has_com = isinstance(tr, dict) and tr.get("com_m") is not None
+            across = f"com_across_gravity_{COM_TOLERANCE_MM:g}mm_s"
             lines.append(
                 f"segment {i} from {seg['t_start']:.2f} s: mass within 2 % after "
                 f"{fmt(seg['mass_2pct_s'])}, 1 % after {fmt(seg['mass_1pct_s'])}, centre "
-                f"of mass within 5 mm after {fmt(seg['com_5mm_s'], has_com)}; final errors "
-                f"{seg['final_mass_error_pct']:.3f} %, {seg['final_com_error_mm']:.2f} mm")
+                f"of mass within 5 mm after {fmt(seg['com_5mm_s'], has_com)}"
+                + (f" (across gravity: after {fmt(seg[across])})" if across in seg else "")
+                + f"; final errors {seg['final_mass_error_pct']:.3f} %, "
+                f"{seg['final_com_error_mm']:.2f} mm"
+                + (f" ({seg['final_com_across_gravity_error_mm']:.2f} mm across gravity)"
+                   if across in seg else ""))
         for d in self.detections:
             lines.append(f"payload change at {d['t_swap']:.2f} s: " + (
                 "missed" if d["delay_s"] is None else
@@ -264,6 +291,7 @@ def run_online(
     filtering: str = "regressor",
     per_sample: bool = False,
     gain_std: float | None = None,
+    hold_after_start_s: float = 0.0,
 ) -> OnlineRun:
     """Run the online estimator over one or more recordings, sample by sample.
 
@@ -303,6 +331,14 @@ def run_online(
             controller's own, 0 for torques). Its effect on the estimate (the same
             recursion run on each joint's effort alone, its sensitivity) is added to the
             std, as the batch route adds it.
+        hold_after_start_s: the change detector raises no alarm for this long after each
+            trajectory's start but the first (:meth:`ChangeDetector.hold
+            <torch_payload.rigid_body.recursive.ChangeDetector.hold>`): for measurements
+            that an upstream filter restarted there, e.g. the wrench isolated by
+            parallel-filtered GPs, whose filters start at rest on one noisy sample
+            (:func:`~torch_payload.signal.start_up_time`); a start-up transient is no change
+            of the body. Default 0: this run's own row filter starts from zero, which keeps
+            the equation exact from the first sample.
 
     Returns:
         :class:`OnlineRun`.
@@ -311,6 +347,8 @@ def run_online(
 
     if source not in SOURCES:
         raise ValueError(f"--source: expected one of {', '.join(SOURCES)}, got {source!r}")
+    if not (math.isfinite(hold_after_start_s) and hold_after_start_s >= 0):
+        raise ValueError(f"hold_after_start_s: expected seconds >= 0, got {hold_after_start_s!r}")
     if filtering not in FILTERINGS:
         raise ValueError(f"--filtering: expected one of {', '.join(FILTERINGS)}, got "
                          f"{filtering!r}")
@@ -447,12 +485,15 @@ def run_online(
             coulomb_velocity=0.0 if cal is None else cal.coulomb_velocity)
         sig_all = {k: as_lists(np.concatenate([getattr(s, k) for s in sigs]))
                    for k in ("q", "qd", "qdd", source)}
-        tid_all = np.concatenate([s.trajectory_id for s in sigs])
-        # a trajectory starts where the id changes, and at each recording
-        new_traj = np.r_[True, tid_all[1:] != tid_all[:-1]]
-        new_traj[np.cumsum(n_parts)[:-1]] = True
-        first = new_traj.tolist()
-    else:
+    tid_all = np.concatenate([s.trajectory_id for s in sigs])
+    # a trajectory starts where the id changes, and at each recording
+    new_traj = np.r_[True, tid_all[1:] != tid_all[:-1]]
+    new_traj[np.cumsum(n_parts)[:-1]] = True
+    first = new_traj.tolist()
+    hold_n = round(hold_after_start_s * rate)
+    holds = ({int(i) for i in np.flatnonzero(new_traj[1:]) + 1}
+             if det is not None and hold_n > 0 else set())
+    if not per_sample:
         A_all = np.ascontiguousarray(np.concatenate(A_parts))
         y_all = np.ascontiguousarray(np.concatenate(y_parts))
 
@@ -477,6 +518,9 @@ def run_online(
     for i in range(n):
         if offset_cols and i in starts:
             session_open_until = i + window
+        if i in holds:
+            assert det is not None
+            det.hold(hold_n)
         if per_sample:
             t0 = clock()
             if first[i]:

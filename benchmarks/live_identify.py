@@ -93,6 +93,7 @@ def run_one(dataset: str, plant: str, plant_seed: int, setup: Setup) -> dict[str
             "final_mass_error_pct": seg["final_mass_error_pct"],
             "mass_2pct_s": seg["mass_2pct_s"],
             "final_com_error_mm": seg["final_com_error_mm"],
+            "com_5mm_s": seg["com_5mm_s"],
             "final_com_across_gravity_error_mm": seg.get("final_com_across_gravity_error_mm"),
             "com_across_gravity_5mm_s": seg.get("com_across_gravity_5mm_s"),
             "alarms": len(run.alarms), "alarms_s": run.alarms,
@@ -123,15 +124,16 @@ def markdown(result: dict[str, Any]) -> str:
         " at each trajectory's starting rest (offsets known). Online RLS over the whole"
         " stream (~155 s) on the F/T route (calibrated gripper subtracted) and on the serial"
         " GP route's isolated wrench; its change detector held for the GPs' filter start-up"
-        " (176 ms) after each trajectory's start. Centre of mass across gravity: a Cartesian"
-        " path does not turn the sensor against gravity, so along gravity it is not in the"
-        " data (named in the notes). Alarms: all false (the payload never changes). Batch:"
+        " (176 ms) after each trajectory's start. Centre of mass across gravity where the path"
+        " does not turn the sensor against gravity (`cartesian`: along gravity it is not in"
+        " the data, the notes say so), else the whole error (3D, `cartesian_oc`). Alarms:"
+        " all false (the payload never changes). Batch:"
         " the payload from each isolated wrench (live's batch route). Targets: mass within"
         " 2 %, centre of mass within 5 mm by the end of the run.",
         "",
-        "| dataset | plant | route | online mass error | within 2 % after | online com across"
-        " gravity | within 5 mm after | false alarms | batch mass error | batch com across"
-        " gravity |",
+        "| dataset | plant | route | online mass error | within 2 % after | online com error"
+        " (across gravity) | within 5 mm after | false alarms | batch mass error | batch com"
+        " error |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in result["rows"]:
@@ -140,13 +142,18 @@ def markdown(result: dict[str, Any]) -> str:
             # route: measured minus the calibrated gripper) and "serial" entries
             route = "F/T" if name.startswith("F/T") else "serial GP"
             b = row["batch"].get("Newton-Euler" if route == "F/T" else "serial", {})
+            # across gravity where the motion does not turn the sensor against it, else
+            # the whole centre of mass (marked "3D")
+            across = o["final_com_across_gravity_error_mm"] is not None
+            com, com_t = ((o["final_com_across_gravity_error_mm"], o["com_across_gravity_5mm_s"])
+                          if across else (o["final_com_error_mm"], o.get("com_5mm_s")))
+            b_com = b.get("com_across_gravity_error_mm") if across else b.get("com_error_mm")
+            tag = "" if across else " (3D)"
             lines.append(
                 f"| {row['dataset']} | {row['plant']} | {route} |"
                 f" {o['final_mass_error_pct']:.3f} % | {_s(o['mass_2pct_s'])} s |"
-                f" {_s(o['final_com_across_gravity_error_mm'])} mm |"
-                f" {_s(o['com_across_gravity_5mm_s'])} s | {o['alarms']} |"
-                f" {_s(b.get('mass_error_pct'), '.3f')} % |"
-                f" {_s(b.get('com_across_gravity_error_mm'))} mm |")
+                f" {_s(com)} mm{tag} | {_s(com_t)} s | {o['alarms']} |"
+                f" {_s(b.get('mass_error_pct'), '.3f')} % | {_s(b_com)} mm{tag} |")
     lines += ["", f"Whole benchmark: {result['wall_s']:.0f} s wall."]
     return "\n".join(lines)
 

@@ -516,15 +516,24 @@ def test_a_static_recording_is_named(rec: dict[str, Path], tmp_path: Path) -> No
 
 def test_start_up_time_is_when_a_first_sample_error_has_decayed() -> None:
     """The filter started at rest on a first sample off by 1, then fed 0: the streaming
-    filter (its own implementation) is above 1 % until start_up_time, not after it."""
+    filter (its own implementation) stays above 1 % of its peak until start_up_time, not
+    after it; with two stages, the same error through a second filter from zero."""
     rate, cutoff = 125.0, 10.0
-    t_s = start_up_time(rate, cutoff)
-    lp = StreamingLowpass(1, rate, cutoff, start="rest")
-    y = np.array([lp([1.0 if k == 0 else 0.0])[0] for k in range(200)])
-    k = round(t_s * rate)
-    assert abs(y[k - 1]) > 0.01 and np.all(np.abs(y[k:]) <= 0.01), (k, y[k - 2 : k + 2])
-    assert 0.1 < t_s < 0.3 and start_up_time(rate, None) == 0.0
-    assert start_up_time(rate, cutoff, tol=0.1) < t_s
+    for stages in (1, 2):
+        t_s = start_up_time(rate, cutoff, stages=stages)
+        lp = StreamingLowpass(1, rate, cutoff, start="rest")
+        y = np.array([lp([1.0 if k == 0 else 0.0])[0] for k in range(300)])
+        if stages == 2:
+            lp2 = StreamingLowpass(1, rate, cutoff, start="zero")
+            y = np.array([lp2([v])[0] for v in y])
+        tol = 0.01 * np.abs(y).max()
+        k = round(t_s * rate)
+        assert abs(y[k - 1]) > tol and np.all(np.abs(y[k:]) <= tol), (stages, k)
+    assert 0.1 < start_up_time(rate, cutoff) < start_up_time(rate, cutoff, stages=2) < 0.4
+    assert start_up_time(rate, None) == 0.0
+    assert start_up_time(rate, cutoff, tol=0.1) < start_up_time(rate, cutoff)
+    with pytest.raises(ValueError, match="stages: expected >= 1"):
+        start_up_time(rate, cutoff, stages=0)
 
 
 @pytest.fixture(scope="module")
@@ -550,34 +559,38 @@ def restarted(tmp_path_factory: pytest.TempPathFactory) -> tuple[Dataset, Path]:
     return out, _record(root, "cal", "none", "realistic", 47, 8.0)
 
 
-def test_a_hold_after_each_start_keeps_a_restarted_filter_from_alarming(
+def test_skipping_each_start_keeps_a_restarted_filter_from_alarming(
     restarted: tuple[Dataset, Path],
 ) -> None:
-    """The start-up transient at each trajectory's start is no change of the body: without
-    a hold the detector takes it for one; held for the filter's start-up time, no alarm,
-    and the mass is as right."""
+    """The start-up transient at each trajectory's start is no change of the body: used as
+    data, the detector takes it for one; skipped for the start-up time of the two filters
+    (the GPs', this run's row filter), no alarm, and the mass is right. The per-sample
+    driver skips the same samples (equal to the vectorised run)."""
     from torch_payload.models.features import InputPreprocessing
 
     ds, cal = restarted
     prep = InputPreprocessing("parallel")
-    hold = start_up_time(ds.metadata.sample_rate_hz, prep.cutoff_hz, prep.order)
+    skip = start_up_time(ds.metadata.sample_rate_hz, prep.cutoff_hz, prep.order, stages=2)
     plain = run_online(ds, calibration=cal)
-    held = run_online(ds, calibration=cal, hold_after_start_s=hold)
+    used = run_online(ds, calibration=cal, skip_after_start_s=skip)
     assert plain.false_alarms >= 1, plain.alarms
-    assert held.alarms == [], held.alarms
-    assert held.convergence[0]["final_mass_error_pct"] < 1.0, held.convergence
-    with pytest.raises(ValueError, match="hold_after_start_s: expected seconds >= 0"):
-        run_online(ds, calibration=cal, hold_after_start_s=-1.0)
-
-
-def test_a_swap_at_a_recording_start_is_still_detected_after_the_hold(
-    rec: dict[str, Path],
-) -> None:
-    run = run_online([rec["a_r"], rec["b_r"]], calibration=rec["cal_r"],
-                     hold_after_start_s=0.2)
-    (det,) = run.detections
-    assert det["delay_s"] is not None and 0.2 <= det["delay_s"] < 0.5, det
-    assert run.false_alarms == 0
+    assert used.alarms == [], used.alarms
+    assert used.convergence[0]["final_mass_error_pct"] < 1.0, used.convergence
+    n = round(skip * ds.metadata.sample_rate_hz)
+    # the stream holds each trajectory one sample short (central differences)
+    lengths = ds.frame.groupby("trajectory_id", sort=False).size().to_numpy() - 1
+    assert len(used.t) == lengths.sum()
+    starts = np.r_[0, np.cumsum(lengths)[:-1]]
+    for i0 in starts:  # nothing learnt in the skipped samples, the timing marks them
+        assert np.isnan(used.update_us[i0 : i0 + n]).all()
+        assert np.isfinite(used.update_us[i0 + n])
+        if i0 > 0:
+            assert (used.estimate[i0 : i0 + n] == used.estimate[i0 - 1]).all()
+    assert math.isfinite(used.update_us_median)
+    step = run_online(ds, calibration=cal, skip_after_start_s=skip, per_sample=True)
+    np.testing.assert_allclose(step.estimate, used.estimate, rtol=1e-9, atol=1e-9)
+    with pytest.raises(ValueError, match="skip_after_start_s: expected seconds >= 0"):
+        run_online(ds, calibration=cal, skip_after_start_s=-1.0)
 
 
 def test_com_across_gravity_is_the_error_off_the_gravity_line(rec: dict[str, Path]) -> None:

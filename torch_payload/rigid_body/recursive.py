@@ -276,11 +276,8 @@ class ChangeDetector:
     def hold(self, samples: int) -> None:
         """No alarms for the next ``samples`` samples (a new trajectory, a known event). The
         baseline keeps what it learnt and learns nothing from the muted samples (it learns
-        anew only at the start and after an alarm, when the held body may be another). A
-        hold no longer than the one under way changes nothing (a warm-up goes on learning)."""
-        if int(samples) <= self._hold:
-            return
-        self._hold = int(samples)
+        anew only at the start and after an alarm, when the held body may be another)."""
+        self._hold = max(self._hold, int(samples))
         self._learn_below = 0
         self._g = 0.0
 

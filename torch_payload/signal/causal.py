@@ -81,20 +81,26 @@ def filter_variance_inflation(rate_hz: float, cutoff_hz: float | None,
 
 
 def start_up_time(rate_hz: float, cutoff_hz: float | None, order: int = DEFAULT_ORDER, *,
-                  tol: float = 0.01) -> float:
+                  tol: float = 0.01, stages: int = 1) -> float:
     """Seconds until a start-up error of :func:`causal_lowpass` (``start="rest"``) has
-    decayed below ``tol`` of its size: the filter started at rest on a first sample that
-    was off by 1 (one noisy sample taken as the level before the start) and fed the true
-    level 0 after it; the last sample whose output is still above ``tol``, plus one.
-    0.176 s at 10 Hz, 125 Hz, order 4, ``tol`` 1 %; 0 without filtering."""
+    decayed below ``tol`` of its largest value: the filter started at rest on a first
+    sample that was off by 1 (one noisy sample taken as the level before the start) and fed
+    the true level after it. ``stages`` > 1: that error then also passes through
+    ``stages - 1`` more copies of the filter started from zero (a parallel-filtered
+    model's output filtered again by an online estimator's row filter). The last sample
+    above ``tol``, plus one. At 125 Hz, 10 Hz, order 4, ``tol`` 1 %: 0.176 s, 0.28 s for two
+    stages; 0 without filtering."""
     if cutoff_hz is None:
         return 0.0
-    n = max(64, int(40 * rate_hz / cutoff_hz))
+    if int(stages) < 1:
+        raise ValueError(f"stages: expected >= 1, got {stages!r}")
+    n = max(64, int(60 * int(stages) * rate_hz / cutoff_hz))
     sos = butter_sos(rate_hz, cutoff_hz, order)
-    # the state of a constant 1 before the start, then the input 0 from sample 1 on
-    zi = _sps.sosfilt_zi(sos)
-    y = _sps.sosfilt(sos, np.r_[1.0, np.zeros(n - 1)], zi=zi)[0]
-    above = np.flatnonzero(np.abs(y) > tol)
+    # started at rest on the first sample, off by 1; the error-free input 0 after it
+    y = _sps.sosfilt(sos, np.r_[1.0, np.zeros(n - 1)], zi=_sps.sosfilt_zi(sos))[0]
+    for _ in range(int(stages) - 1):
+        y = _sps.sosfilt(sos, y)
+    above = np.flatnonzero(np.abs(y) > tol * np.abs(y).max())
     return float((above[-1] + 1) / rate_hz) if above.size else 0.0
 
 

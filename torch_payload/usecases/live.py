@@ -852,8 +852,8 @@ def run_live(
 
         result.online = _online(ds, res["serial_isolated"], cal_path, robot, frames,
                                 offsets_known=offsets_known, motion_note=unseen_note,
-                                ds_gp=ds_gp, hold_s=start_up_time(
-                                    rate, prep.cutoff_hz, prep.order)
+                                ds_gp=ds_gp, skip_s=start_up_time(
+                                    rate, prep.cutoff_hz, prep.order, stages=2)
                                 if prep.filters_targets else 0.0)
         if "m c along gravity" in unseen:
             for run in result.online.values():
@@ -928,7 +928,7 @@ def _training_tare_notes(wrench: Any, tare: str, noise: str) -> list[str]:
 
 def _online(ds: Dataset, isolated: torch.Tensor, cal_path: Path, robot: str | None,
             frames: tuple[str, str], *, offsets_known: bool, motion_note: str,
-            ds_gp: Dataset | None = None, hold_s: float = 0.0) -> dict[str, Any]:
+            ds_gp: Dataset | None = None, skip_s: float = 0.0) -> dict[str, Any]:
     """The online estimator over the live stream: the F/T route with the calibrated gripper,
     and the GP-isolated payload wrench (the wrench column replaced by it, no gripper left to
     subtract; on ``ds_gp``, the recording as the GPs saw it, which parallel filtering
@@ -953,13 +953,13 @@ def _online(ds: Dataset, isolated: torch.Tensor, cal_path: Path, robot: str | No
     runs = {
         "F/T, calibrated gripper subtracted": run_online(ds, calibration=cal, **kw),
         "the GP-isolated payload wrench (std without the GPs' error)": run_online(
-            iso, calibration=cal, phi_gripper=nothing, hold_after_start_s=hold_s, **kw),
+            iso, calibration=cal, phi_gripper=nothing, skip_after_start_s=skip_s, **kw),
     }
-    if hold_s > 0:
+    if skip_s > 0:
         runs["the GP-isolated payload wrench (std without the GPs' error)"].notes.append(
-            f"change detector held {hold_s * 1e3:.0f} ms after each trajectory's start: the "
-            "GPs' filters restart there at rest on one noisy sample, a start-up transient "
-            "in the isolated wrench that is no change of the payload")
+            f"the first {skip_s * 1e3:.0f} ms of each trajectory not used: the GPs' filters "
+            "restart there at rest on one noisy sample, a start-up transient in the isolated "
+            "wrench (through this run's row filter too) that is no change of the payload")
     what = ("F/T offsets known after the tare: fixed at zero (prior std "
             f"{KNOWN_OFFSET_STD[0]:g} N, {KNOWN_OFFSET_STD[3]:g} N m), not estimated"
             if offsets_known else "F/T offsets estimated (no tare)")

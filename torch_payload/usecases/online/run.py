@@ -125,7 +125,7 @@ class OnlineRun:
     @property
     def update_us_median(self) -> float:
         """Median wall time of one estimator update [us]."""
-        return float(np.median(self.update_us))
+        return float(np.nanmedian(self.update_us))
 
     def mass(self) -> _Array:
         """(N,) [kg] running mass estimate."""
@@ -185,7 +185,7 @@ class OnlineRun:
             "convergence": self.convergence, "detections": self.detections,
             "false_alarms": self.false_alarms, "alarms_s": self.alarms,
             "update_us_median": self.update_us_median,
-            "update_us_p99": float(np.percentile(self.update_us, 99)),
+            "update_us_p99": float(np.nanpercentile(self.update_us, 99)),
             "timed": self.timed,
             "notes": list(self.notes),
         }
@@ -291,7 +291,7 @@ def run_online(
     filtering: str = "regressor",
     per_sample: bool = False,
     gain_std: float | None = None,
-    hold_after_start_s: float = 0.0,
+    skip_after_start_s: float = 0.0,
 ) -> OnlineRun:
     """Run the online estimator over one or more recordings, sample by sample.
 
@@ -331,14 +331,16 @@ def run_online(
             controller's own, 0 for torques). Its effect on the estimate (the same
             recursion run on each joint's effort alone, its sensitivity) is added to the
             std, as the batch route adds it.
-        hold_after_start_s: the change detector raises no alarm for this long after each
-            trajectory's start but the first (:meth:`ChangeDetector.hold
-            <torch_payload.rigid_body.recursive.ChangeDetector.hold>`): for measurements
-            that an upstream filter restarted there, e.g. the wrench isolated by
-            parallel-filtered GPs, whose filters start at rest on one noisy sample
-            (:func:`~torch_payload.signal.start_up_time`); a start-up transient is no change
-            of the body. Default 0: this run's own row filter starts from zero, which keeps
-            the equation exact from the first sample.
+        skip_after_start_s: the samples within this long after each trajectory's start
+            are not used: the estimate, its std and the change detector pass over them
+            (their :attr:`OnlineRun.update_us` is NaN; in ``per_sample`` the step still runs
+            its row filter). For measurements that an upstream filter restarted there, e.g.
+            the wrench isolated by parallel-filtered GPs, whose filters start at rest on one
+            noisy sample: a start-up transient that this run's row filter stretches further
+            (:func:`~torch_payload.signal.start_up_time` with ``stages=2``), and that the
+            estimator would otherwise learn and the detector take for a change of the body.
+            Default 0: this run's own row filter starts from zero, which keeps the equation
+            exact from the first sample.
 
     Returns:
         :class:`OnlineRun`.
@@ -347,8 +349,8 @@ def run_online(
 
     if source not in SOURCES:
         raise ValueError(f"--source: expected one of {', '.join(SOURCES)}, got {source!r}")
-    if not (math.isfinite(hold_after_start_s) and hold_after_start_s >= 0):
-        raise ValueError(f"hold_after_start_s: expected seconds >= 0, got {hold_after_start_s!r}")
+    if not (math.isfinite(skip_after_start_s) and skip_after_start_s >= 0):
+        raise ValueError(f"skip_after_start_s: expected seconds >= 0, got {skip_after_start_s!r}")
     if filtering not in FILTERINGS:
         raise ValueError(f"--filtering: expected one of {', '.join(FILTERINGS)}, got "
                          f"{filtering!r}")
@@ -490,9 +492,13 @@ def run_online(
     new_traj = np.r_[True, tid_all[1:] != tid_all[:-1]]
     new_traj[np.cumsum(n_parts)[:-1]] = True
     first = new_traj.tolist()
-    hold_n = round(hold_after_start_s * rate)
-    holds = ({int(i) for i in np.flatnonzero(new_traj[1:]) + 1}
-             if det is not None and hold_n > 0 else set())
+    # samples not used: the first round(skip_after_start_s * rate) of each trajectory
+    skip_n = round(skip_after_start_s * rate)
+    skip = np.zeros(len(new_traj), dtype=bool)
+    if skip_n > 0:
+        for i0 in np.flatnonzero(new_traj):
+            skip[i0 : i0 + skip_n] = True
+    skipped = skip.tolist()
     if not per_sample:
         A_all = np.ascontiguousarray(np.concatenate(A_parts))
         y_all = np.ascontiguousarray(np.concatenate(y_parts))
@@ -518,25 +524,25 @@ def run_online(
     for i in range(n):
         if offset_cols and i in starts:
             session_open_until = i + window
-        if i in holds:
-            assert det is not None
-            det.hold(hold_n)
         if per_sample:
             t0 = clock()
             if first[i]:
                 step.start()
             changed = step(sig_all["q"][i], sig_all["qd"][i], sig_all["qdd"][i],
-                           sig_all[source][i])
+                           sig_all[source][i], use=not skipped[i])
+        elif skipped[i]:
+            t0 = -1
+            changed = False
         else:
             t0 = clock()
             changed = update(A_all[i], y_all[i])
         if changed and i <= session_open_until:
             est.boost(columns=offset_cols)
             session_open_until = -1
-        upd[i] = (clock() - t0) * 1e-3
+        upd[i] = (clock() - t0) * 1e-3 if t0 >= 0 and not skipped[i] else math.nan
         estimate[i] = est.estimate_numpy
         std[i] = np.sqrt(np.clip(np.diagonal(est.covariance_numpy()), 0, None))
-        nis[i] = est.nis
+        nis[i] = math.nan if skipped[i] else est.nis
         chi2[i] = est.noise_scale
         if changed and det is not None and det.last_event is not None:
             alarms.append(float(t_all[i]))

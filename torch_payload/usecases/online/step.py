@@ -193,10 +193,12 @@ class OnlineStep:
         self._first = True
 
     def __call__(self, q: Sequence[float], qd: Sequence[float], qdd: Sequence[float],
-                 measurement: Sequence[float]) -> bool:
+                 measurement: Sequence[float], *, use: bool = True) -> bool:
         """One sample: ``q, qd, qdd`` (n,) [rad, rad/s, rad/s^2] (Python floats are the
         fast path) and the measurement, the wrench (6,) [N, N m] or the efforts (n,)
-        [N m]. Returns True when the change detector raised an alarm on it."""
+        [N m]. Returns True when the change detector raised an alarm on it. ``use=False``:
+        the row filter takes the sample, the estimator does not (a sample known to be
+        off, e.g. a filter's start-up; ``run_online(skip_after_start_s=...)``)."""
         raw = self._raw
         if self._first and self._filter is not None:
             raw[:] = 0.0
@@ -225,6 +227,8 @@ class OnlineStep:
         if self._filter is not None:
             self._filter.step()
         self._Ay_flat[self._places] = self._out
+        if not use:
+            return False
         return self.estimator.update_augmented(self.Ay)
 
 

@@ -122,9 +122,11 @@ def markdown(result: dict[str, Any]) -> str:
         f" models of `live.py`'s row *{VARIANT}, parallel inputs*; 20 new trajectories"
         f" (seed 7007) holding the {PAYLOAD_NAME}, `realistic` noise, the F/T sensor re-zeroed"
         " at each trajectory's starting rest (offsets known). Online RLS over the whole"
-        " stream (~155 s) on the F/T route (calibrated gripper subtracted) and on the serial"
-        " GP route's isolated wrench; its change detector held for the GPs' filter start-up"
-        " (176 ms) after each trajectory's start. Centre of mass across gravity where the path"
+        " stream (155-240 s) on the F/T route (calibrated gripper subtracted) and on the"
+        " serial GP route's isolated wrench, which skips the first 280 ms of each trajectory"
+        " (the start-up of the GPs' filters, restarted there at rest on one noisy sample,"
+        " and of the row filter after them; `run_online(skip_after_start_s=...)`). Centre of"
+        " mass across gravity where the path"
         " does not turn the sensor against gravity (`cartesian`: along gravity it is not in"
         " the data, the notes say so), else the whole error (3D, `cartesian_oc`). Alarms:"
         " all false (the payload never changes). Batch:"
@@ -147,13 +149,16 @@ def markdown(result: dict[str, Any]) -> str:
             across = o["final_com_across_gravity_error_mm"] is not None
             com, com_t = ((o["final_com_across_gravity_error_mm"], o["com_across_gravity_5mm_s"])
                           if across else (o["final_com_error_mm"], o.get("com_5mm_s")))
-            b_com = b.get("com_across_gravity_error_mm") if across else b.get("com_error_mm")
             tag = "" if across else " (3D)"
+            # the batch route scores across gravity where it found the motion static
+            b_across = b.get("com_across_gravity_error_mm")
+            b_com, b_tag = ((b_across, "") if b_across is not None
+                            else (b.get("com_error_mm"), " (3D)"))
             lines.append(
                 f"| {row['dataset']} | {row['plant']} | {route} |"
                 f" {o['final_mass_error_pct']:.3f} % | {_s(o['mass_2pct_s'])} s |"
                 f" {_s(com)} mm{tag} | {_s(com_t)} s | {o['alarms']} |"
-                f" {_s(b.get('mass_error_pct'), '.3f')} % | {_s(b_com)} mm{tag} |")
+                f" {_s(b.get('mass_error_pct'), '.3f')} % | {_s(b_com)} mm{b_tag} |")
     lines += ["", f"Whole benchmark: {result['wall_s']:.0f} s wall."]
     return "\n".join(lines)
 

@@ -137,3 +137,34 @@ def test_replay_with_parallel_filtering_isolates_from_the_filtered_measurement(
                                rtol=0, atol=1e-12)
     assert result.info["input_preprocessing"]["kind"] == "parallel"
     assert any("filtered effort" in n for n in result.info["notes"])
+
+
+def test_live_identify_with_parallel_models_skips_each_start_on_the_gp_route(
+    tmp_path: Path,
+) -> None:
+    """--identify with parallel-filtered GPs: the online estimator on their isolated wrench
+    passes over the first start_up_time(stages=2) of each trajectory (the GPs' filters
+    restart there), the F/T route uses every sample; both score the centre of mass across
+    gravity on a Cartesian path, which does not turn the sensor against it."""
+    from torch_payload.signal import start_up_time
+
+    ckpts = _tiny_models(tmp_path, "parallel")
+    result = run_live(ckpts["effort"], ckpts["wrench"], trajectories=2, seed=3,
+                      noise="realistic", payload="box:mass=1.0,size=0.1x0.1x0.1",
+                      out_dir=tmp_path / "live", progress=False, calibration_s=5.0,
+                      identify=True)
+    (ft_name, ft), (gp_name, gp) = result.online.items()
+    assert ft_name.startswith("F/T") and "GP" in gp_name
+    n = round(start_up_time(125.0, 10.0, stages=2) * 125.0)
+    assert np.isfinite(ft.update_us).all()
+    skipped = np.isnan(gp.update_us)
+    assert skipped[:n].all() and not skipped[n]
+    assert skipped.sum() == 2 * n  # two trajectories, each skipped at its start
+    assert any("not used" in note for note in gp.notes)
+    for run in (ft, gp):
+        (seg,) = run.convergence
+        assert "final_com_across_gravity_error_mm" in seg, seg
+        assert seg["final_com_across_gravity_error_mm"] <= seg["final_com_error_mm"]
+    for entry in result.payload_identified.values():
+        assert "com_across_gravity_error_mm" in entry, entry
+    assert "across gravity" in result.table()

@@ -171,9 +171,11 @@ class LiveResult:
             if not err.get("identified", True):
                 lines.append(f"payload from {name} ({how}): not identified: {err['reason']}")
                 continue
+            why = ("static motion" if err.get("static") else
+                   "the sensor does not turn against gravity")
             com = (f"centre of mass across gravity error "
                    f"{err['com_across_gravity_error_mm']:.1f} mm (along gravity not "
-                   "identified: static motion)" if "com_across_gravity_error_mm" in err
+                   f"identified: {why})" if "com_across_gravity_error_mm" in err
                    else f"centre of mass error {err['com_error_mm']:.1f} mm")
             lines.append(f"payload from {name} ({how}): mass {err['mass_kg']:.4f} kg "
                          f"(error {err['mass_error_pct']:.2f} %), {com}")
@@ -823,7 +825,7 @@ def run_live(
                 "mass_kg": float(est.mass),
                 "mass_error_pct": float(100 * abs(est.mass - truth.mass) / truth.mass),
                 "com_error_mm": float(1000 * torch.linalg.vector_norm(d_com))}
-            if gravity is not None:  # static: what is identified is across gravity
+            if gravity is not None:  # what is identified is across gravity
                 u = torch.tensor(gravity, dtype=torch.float64)
                 across = d_com - (d_com @ u) * u
                 out_["com_across_gravity_error_mm"] = float(1000 * across.norm())
@@ -840,8 +842,12 @@ def run_live(
                 entry = {"identified": False, "reason": str(err)}
             else:
                 static = bool(found.static) and found.motion is not None
-                entry = scored(found.parameters,
-                               found.motion.gravity_dir if static else None)
+                # across gravity where the motion does not show the centre of mass along
+                # it: a static one, or one that does not turn the sensor against gravity
+                gravity = (found.motion.gravity_dir if static and found.motion is not None
+                           else seen_motion.gravity_dir if "m c along gravity" in unseen
+                           else None)
+                entry = scored(found.parameters, gravity)
                 entry.update(identified=True, static=static, notes=list(found.notes))
             entry["offsets"] = "offsets known (tare)" if offsets_known else "offsets estimated"
             # the plain OLS with the offsets estimated again (what live did before), to compare

@@ -248,8 +248,14 @@ def markdown(result: dict[str, Any]) -> str:
         how = f"{a['steps']} Adam steps each"
     study_like = (a["size"], a["trajectories"]) == (70000, 1000)
     lines = [
-        f"{a['models']} models per dataset and kind on {a['size'] // a['models']:,} ..."
-        f" {a['size']:,} random training rows (inducing points 3 %), {how};"
+        (f"{a['models']} models per dataset and kind on {a['size'] // a['models']:,} ..."
+         f" {a['size']:,} random training rows" if not a.get("model_indices") else
+         ", ".join(f"Model_{k}" for k in a["model_indices"]) + f" of the {a['models']} per"
+         " dataset and kind: " + ", ".join(f"{round(k * a['size'] / a['models']):,}"
+                                           for k in a["model_indices"])
+         + " random training rows")
+        + " (inducing points"
+        f" {100 * a.get('inducing_fraction', 0.03):.2g} %), {how};"
         f" training files of {a['trajectories']} simulated trajectories, tests on"
         f" {a['live_trajectories']} new trajectories; gripper only, no noise, nominal plant."
         + (" The study's sizes (7,000 ... 70,000 rows of 1,000 trajectories)." if study_like

@@ -149,6 +149,7 @@ def lr_scheduler(
 
     return torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
 
+
 _log = logging.getLogger(__name__)
 
 

@@ -123,6 +123,14 @@ def sweep_dataset(kind: str, args: argparse.Namespace,
     ckpt_dir.mkdir(parents=True, exist_ok=True)
     rows: list[dict[str, Any]] = []
     best: dict[str, tuple[float, Path, int]] = {}
+
+    def keep(row: dict[str, Any], k: int) -> None:
+        """Add a model's row; the best on the selection trajectories so far per kind."""
+        rows.append(row)
+        r2_sel, ckpt = row["selection_trajectories"]["r2"], Path(row["checkpoint"])
+        if row["model_kind"] not in best or r2_sel > best[row["model_kind"]][0]:
+            best[row["model_kind"]] = (r2_sel, ckpt if ckpt.is_absolute() else REPO / ckpt, k)
+
     for model_kind, (cls, columns) in MODELS.items():
         # Whole files as test sets; one per model kind (a data module serves one feature set).
         features = model_kind if args.prior == "none" else PRIOR_FEATURES[model_kind]
@@ -132,12 +140,7 @@ def sweep_dataset(kind: str, args: argparse.Namespace,
                           for role in ("new", "selection"))
         for k in args.model_indices or range(1, args.models + 1):
             if (model_kind, f"Model_{k}") in earlier:
-                row = earlier[(model_kind, f"Model_{k}")]
-                rows.append(row)
-                r2_sel = row["selection_trajectories"]["r2"]
-                if model_kind not in best or r2_sel > best[model_kind][0]:
-                    ckpt = Path(row["checkpoint"])
-                    best[model_kind] = (r2_sel, ckpt if ckpt.is_absolute() else REPO / ckpt, k)
+                keep(earlier[(model_kind, f"Model_{k}")], k)
                 print(f"{kind:<13} {model_kind:<6} Model_{k:<2} from the earlier run", flush=True)
                 continue
             n_rows = round(k * args.size / args.models)
@@ -177,12 +180,9 @@ def sweep_dataset(kind: str, args: argparse.Namespace,
                    "selection_trajectories": _scores(sel, "test", list(columns)),
                    "checkpoint": str(ckpt.relative_to(REPO)) if ckpt.is_relative_to(REPO)
                    else str(ckpt)}
-            rows.append(row)
+            keep(row, k)
             if save is not None:
                 save({"dataset": kind, "models": rows, "serial": None})
-            r2_sel = row["selection_trajectories"]["r2"]
-            if model_kind not in best or r2_sel > best[model_kind][0]:
-                best[model_kind] = (r2_sel, ckpt, k)
             print(f"{kind:<13} {model_kind:<6} Model_{k:<2} {n_rows:6d} rows M={num_inducing:4d}"
                   f" {train_s:6.1f} s | shuffled-row R^2 {row['shuffled_row_test']['r2']:.4f}"
                   f" RMSE {row['shuffled_row_test']['rmse']:.4f} | new trajectories R^2"

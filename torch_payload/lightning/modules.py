@@ -125,6 +125,12 @@ VARIATIONAL_MODES = ("adam", "natural", "conjugate")
 LR_SCHEDULES = ("constant", "cosine")
 
 
+def check_lr_schedule(schedule: str) -> None:
+    """Refuse a ``lr_schedule`` that is not one of :data:`LR_SCHEDULES`."""
+    if schedule not in LR_SCHEDULES:
+        raise ValueError(f"lr_schedule: expected one of {list(LR_SCHEDULES)}, got {schedule!r}")
+
+
 def lr_scheduler(
     optimizer: torch.optim.Optimizer, schedule: str, total_steps: int
 ) -> torch.optim.lr_scheduler.LambdaLR:
@@ -133,8 +139,7 @@ def lr_scheduler(
     last step (Loshchilov & Hutter, SGDR, ICLR 2017, without restarts). A constant rate of
     0.1 leaves the SVGP's held-out RMSE swinging by 15 % between evaluations; the decay lets
     it settle at the end of a fixed budget."""
-    if schedule not in LR_SCHEDULES:
-        raise ValueError(f"lr_schedule: expected one of {list(LR_SCHEDULES)}, got {schedule!r}")
+    check_lr_schedule(schedule)
     if schedule == "cosine" and (not isinstance(total_steps, int) or total_steps < 1):
         raise ValueError(
             f"lr_schedule='cosine' needs a finite number of steps (max_steps or max_epochs),"
@@ -290,10 +295,7 @@ class GPModule(pl.LightningModule):
                             ("hyper_batch_size", hyper_batch_size)):
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name}: expected an int >= 1, got {value!r}")
-        if lr_schedule not in LR_SCHEDULES:
-            raise ValueError(
-                f"lr_schedule: expected one of {list(LR_SCHEDULES)}, got {lr_schedule!r}"
-            )
+        check_lr_schedule(lr_schedule)
         if lr_schedule != "constant" and variational == "conjugate":
             raise ValueError(
                 f"lr_schedule={lr_schedule!r} schedules the Adam steps of variational='adam'"

@@ -531,7 +531,6 @@ def run_online(
             changed = step(sig_all["q"][i], sig_all["qd"][i], sig_all["qdd"][i],
                            sig_all[source][i], use=not skipped[i])
         elif skipped[i]:
-            t0 = -1
             changed = False
         else:
             t0 = clock()
@@ -539,7 +538,7 @@ def run_online(
         if changed and i <= session_open_until:
             est.boost(columns=offset_cols)
             session_open_until = -1
-        upd[i] = (clock() - t0) * 1e-3 if t0 >= 0 and not skipped[i] else math.nan
+        upd[i] = math.nan if skipped[i] else (clock() - t0) * 1e-3
         estimate[i] = est.estimate_numpy
         std[i] = np.sqrt(np.clip(np.diagonal(est.covariance_numpy()), 0, None))
         nis[i] = math.nan if skipped[i] else est.nis

@@ -102,6 +102,55 @@ def test_the_fast_path_mean_is_the_exact_one_and_its_std_never_below(
     assert len(res["t_serial"]) == len(sensors)
 
 
+def test_one_row_in_numpy_is_the_torchscript_batch(models: dict[str, Any]) -> None:
+    """LivePredictor's one-row path (RowGP: the GPs in numpy, what ``live`` runs per
+    sample) against its batch path (the deployed TorchScript), row by row: the same float64
+    mean formula (1e-12), the variance's float32 factor summed in another order (1e-6
+    relative); a ``(30,)`` row gives ``(6,)`` outputs."""
+    e_path, w_path = models["rigid_body_calibrated"]
+    effort = EffortGP.load_from_checkpoint(str(e_path))
+    wrench = WrenchGP.load_from_checkpoint(str(w_path))
+    live = LivePredictor(effort.gp, wrench.gp, rank=RANK)
+    sensors = _sensors(models["root"], 40)
+    with torch.no_grad():
+        batch = live(sensors, variance=True)
+        rows = [live(sensors[i:i + 1], variance=True) for i in range(len(sensors))]
+        flat = live(sensors[3], variance=False)
+    for name in ("wrench", "isolated", "effort", "wrench_var", "effort_var"):
+        want = getattr(batch, name)
+        got = torch.cat([getattr(r, name) for r in rows])
+        assert got.shape == want.shape == (40, 6), name
+        tol = 1e-6 if name.endswith("_var") else 1e-12
+        torch.testing.assert_close(got, want, rtol=tol, atol=1e-12, msg=name)
+    assert flat.wrench.shape == (6,) and flat.wrench_var is None
+    torch.testing.assert_close(flat.wrench, batch.wrench[3], rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("rank", [RANK, None])
+def test_row_gp_is_the_deployed_gp(models: dict[str, Any], rank: int | None) -> None:
+    """RowGP over a deployed GP without a prior: the exact float64 variance (rank None,
+    1e-12) and the float32 factor (1e-6 relative), the mean to 1e-12; a GP whose deployed
+    module holds a physics prior is refused (the caller adds the prior)."""
+    from torch_payload.models.export import RowGP, deploy_gp
+
+    gp = EffortGP.load_from_checkpoint(str(models["none"][0])).gp
+    dg = deploy_gp(gp, rank=rank)
+    x = _sensors(models["root"], 30)[:, [SENSOR_COLUMNS.index(c)
+                                         for c in gp.feature_set.inputs]]
+    mean, var = dg(x)
+    row = RowGP(dg.module)
+    got = [row(r.numpy(), True) for r in x]
+    np.testing.assert_allclose(np.stack([m for m, _ in got]), mean.numpy(), rtol=1e-12,
+                               atol=1e-12)
+    assert var is not None
+    np.testing.assert_allclose(np.stack([v for _, v in got]), var.numpy(),
+                               rtol=1e-12 if rank is None else 1e-6, atol=1e-12)
+    assert row(x[0].numpy(), False)[1] is None
+    with_prior = EffortGP.load_from_checkpoint(str(models["rigid_body_calibrated"][0])).gp
+    with pytest.raises(ValueError, match="without a physics prior"):
+        RowGP(deploy_gp(with_prior, rank=RANK).module)
+
+
 def test_the_compiled_prior_equals_the_prior_module(models: dict[str, Any]) -> None:
     """FastPrior (FastChain's straight-line code of the calibrated chain) against
     RigidBodyPrior.forward, one row and a batch; both float64 physics, so 1e-9."""

@@ -81,6 +81,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -98,6 +99,7 @@ __all__ = [
     "VARIANCE_RTOL",
     "DeployedGP",
     "DeployedPredictor",
+    "RowGP",
     "delta_eigh",
     "deploy_gp",
     "deploy_serial",
@@ -207,6 +209,55 @@ class _ScriptGP(nn.Module):
             quad = quad.to(torch.float64) + self.var_bound
         var = (self.prior_var + quad).clamp_min(0.0) + self.noise
         return mean, var * self.var_scale
+
+
+class RowGP:
+    """One :class:`_ScriptGP`'s prediction for a single row in numpy: the same operations
+    (float64 mean, the float32 low-rank or the exact float64 variance), without the
+    TorchScript interpreter's per-operation cost (~10 us an operation against numpy's
+    ~1 us; a row of M = 256, D = 18, T = 6 is 0.19 ms in TorchScript, ~0.04 ms here). What
+    ``live`` runs per sample (:class:`torch_payload.usecases.live.LivePredictor`).
+
+    Built from a scripted GP *without* a physics prior (its prior is added by the caller);
+    ``__call__(x: (D,), variance)`` returns ``mean, var``: ``(T,)`` float64 (``var``
+    ``None`` without ``variance``).
+    """
+
+    def __init__(self, module: Any) -> None:
+        if getattr(module.prior, "original_name", type(module.prior).__name__) != "_NoPrior":
+            raise ValueError("module: expected a deployed GP without a physics prior (add "
+                             "the prior outside), got one with a prior")
+
+        def arr(name: str) -> np.ndarray:
+            return getattr(module, name).detach().cpu().numpy().copy()
+
+        self.x_shift, self.x_scale, self.z_scaled = arr("x_shift"), arr("x_scale"), arr(
+            "z_scaled")
+        self.z_sqnorm, self.alpha, self.constant = arr("z_sqnorm"), arr("alpha"), arr(
+            "constant")
+        self.y_mean, self.y_std = arr("y_mean"), arr("y_std")
+        self.prior_var, self.noise, self.var_scale = arr("prior_var"), arr("noise"), arr(
+            "var_scale")
+        self.exact = bool(module.exact)
+        self.var_matrix = arr("var_matrix")
+        self.var_factor, self.var_sign, self.var_bound = (arr("var_factor"), arr("var_sign"),
+                                                          arr("var_bound"))
+
+    def __call__(self, x: np.ndarray, variance: bool) -> tuple[np.ndarray, np.ndarray | None]:
+        u = (x - self.x_shift) * self.x_scale  # (T, D)
+        cross = np.matmul(self.z_scaled, u[:, :, None])[:, :, 0]  # (T, M)
+        d2 = np.maximum((u * u).sum(-1, keepdims=True) - 2.0 * cross + self.z_sqnorm, 0.0)
+        k = np.exp(-0.5 * d2)
+        mean = (self.constant + (k * self.alpha).sum(-1)) * self.y_std + self.y_mean
+        if not variance:
+            return mean, None
+        if self.exact:
+            quad = np.einsum("tm,tmn,tn->t", k, self.var_matrix, k)
+        else:
+            a = np.matmul(k.astype(self.var_factor.dtype)[:, None, :], self.var_factor)[:, 0]
+            quad = (a * a * self.var_sign).sum(-1).astype(np.float64) + self.var_bound
+        var = (np.maximum(self.prior_var + quad, 0.0) + self.noise) * self.var_scale
+        return mean, var
 
 
 class _ScriptSerial(nn.Module):

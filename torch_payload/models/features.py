@@ -519,10 +519,8 @@ class CausalInputs:
         if missing := [c for c in (*QD_COLUMNS, *QDD_COLUMNS) if c not in pos]:
             raise ValueError(f"columns: the causal inputs need qd and qdd, missing {missing}")
         self._qd = [pos[c] for c in QD_COLUMNS]
-        self._qdd = torch.tensor([pos[c] for c in QDD_COLUMNS])
         self._qdd_np = np.array([pos[c] for c in QDD_COLUMNS])
         self._signals = np.array([pos[c] for c in SENSOR_COLUMNS if c in pos])
-        self._signals_t = torch.from_numpy(self._signals)
         self.start()
 
     def start(self) -> None:
@@ -543,12 +541,12 @@ class CausalInputs:
         qd = row[self._qd]
         d = np.zeros(6) if self._prev is None else (qd - self._prev) * self.rate_hz
         self._prev = qd
-        out = sensors.clone()
+        # the row is a float64 copy: rebuilt in numpy and handed back as a tensor (cheaper
+        # per sample than torch's indexed assignment)
         if self.prep.kind == "parallel":
             assert self._lp is not None
             row[self._qdd_np] = d
-            out[..., self._signals_t] = torch.from_numpy(self._lp(row[self._signals])).to(sensors)
-            return out
-        qdd = d if self._lp is None else self._lp(d)
-        out[..., self._qdd] = torch.from_numpy(qdd).to(sensors)
-        return out
+            row[self._signals] = self._lp(row[self._signals])
+        else:
+            row[self._qdd_np] = d if self._lp is None else self._lp(d)
+        return torch.from_numpy(row).reshape(sensors.shape).to(sensors)

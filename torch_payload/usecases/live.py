@@ -86,7 +86,7 @@ from torch_payload.models import (
     WrenchPrediction,
     regression_metrics,
 )
-from torch_payload.models.export import DEFAULT_RANK, DeployedPredictor
+from torch_payload.models.export import DEFAULT_RANK, DeployedPredictor, RowGP
 from torch_payload.models.fast import num_threads
 from torch_payload.models.features import CausalInputs, InputPreprocessing
 from torch_payload.rigid_body import InertialParameters, regressor
@@ -481,10 +481,41 @@ class LivePredictor:
         self._use_effort = ref.wrench_from_effort >= 0
         self._measured = ref.measured_index.clone()
         ranks = [self.deployed.metadata[k]["variance_rank"] for k in ("effort", "wrench")]
+        # one row (the per-sample call): the same GPs in numpy (RowGP), the indices as
+        # numpy arrays; a batch runs the TorchScript
+        self._row_effort, self._row_wrench = RowGP(self._effort), RowGP(self._wrench)
+        self._np_effort_index = self._effort_index.numpy().copy()
+        self._np_from_sensors = self._from_sensors.numpy().copy()
+        self._np_from_effort = self._from_effort.numpy().copy()
+        self._np_use_effort = self._use_effort.numpy().copy()
+        self._np_measured = self._measured.numpy().copy()
         #: what runs, for the records
-        self.info = {"predictor": "deployed TorchScript GPs (models.export), physics prior "
-                                  "by compiled straight-line code (FastChain)",
+        self.info = {"predictor": "deployed TorchScript GPs (models.export; one row: the "
+                                  "same GPs in numpy, RowGP), physics prior by compiled "
+                                  "straight-line code (FastChain)",
                      "variance_rank": ranks, "variance_factor_dtype": "float32"}
+
+    def _row(self, s: np.ndarray, variance: bool, batch: tuple[int, ...]) -> WrenchPrediction:
+        """One row ``s: (c,)`` float64: :meth:`__call__`'s work in numpy, shaped
+        ``(*batch, k)``."""
+        x_e = s[self._np_effort_index]
+        effort, effort_var = self._row_effort(x_e, variance)
+        if self._effort_prior is not None:
+            effort = effort + self._effort_prior(x_e[None])[0]
+        x_w = np.where(self._np_use_effort, effort[self._np_from_effort],
+                       s[self._np_from_sensors])
+        wrench, wrench_var = self._row_wrench(x_w, variance)
+        if self._wrench_prior is not None:
+            wrench = wrench + self._wrench_prior(x_w[None])[0]
+        isolated = s[self._np_measured] - wrench
+
+        def t(a: np.ndarray) -> torch.Tensor:
+            return torch.from_numpy(a.reshape(*batch, -1))
+
+        return WrenchPrediction(wrench=t(wrench), isolated=t(isolated),
+                                wrench_var=None if wrench_var is None else t(wrench_var),
+                                effort=t(effort),
+                                effort_var=None if effort_var is None else t(effort_var))
 
     @torch.no_grad()
     def __call__(self, sensors: torch.Tensor, *, variance: bool = True) -> WrenchPrediction:
@@ -494,6 +525,8 @@ class LivePredictor:
         check_shape("sensors", sensors, (c,))
         batch = sensors.shape[:-1]
         s = sensors.reshape(-1, c).to(torch.float64)
+        if len(s) == 1:
+            return self._row(s[0].numpy(), variance, batch)
         with threads_for_rows(len(s)):
             x_e = s[:, self._effort_index]
             effort, effort_var = self._effort(x_e, variance)

@@ -411,8 +411,20 @@ def evaluate(serial: Any, baseline: NewtonEulerPredictor, live_path: Path,
         exact_effort = read_dataset(twin).tensors()["effort"]
         exact_gp = filtered(exact_effort) if prep.filters_targets else exact_effort
         err = (res["serial_effort"].to(exact_gp) - exact_gp).pow(2).mean(0).sqrt()
-        for e, v in zip(out["gp"]["effort_per_joint"], err.tolist(), strict=True):
+        # and the same model fed the twin's inputs (the same preprocessing, in batch: equal
+        # to the stream, tests/test_live_features.py): its error with no sensor noise at
+        # all; what lies between the two is what the noisy inputs cost
+        tw = read_dataset(twin)
+        s_tw = torch.from_numpy(prep.apply(tw.frame, rate)[list(SENSOR_COLUMNS)].to_numpy(
+            dtype=np.float64, copy=True))
+        with torch.no_grad():
+            e_tw = serial(s_tw, variance=False).effort
+        assert e_tw is not None
+        err_in = (e_tw.to(exact_gp) - exact_gp).pow(2).mean(0).sqrt()
+        for e, v, v_in in zip(out["gp"]["effort_per_joint"], err.tolist(), err_in.tolist(),
+                              strict=True):
             e["rmse_against_noise_free_Nm"] = v
+            e["rmse_noise_free_inputs_Nm"] = v_in
     if not prep.filters_targets:
         # the counterfactual: this model's prediction low-passed *afterwards* by the same
         # causal filter, against the measured effort through it (what parallel filtering
@@ -806,11 +818,15 @@ def _per_joint_lines(payload: dict[str, Any]) -> list[str]:
            " way (what a post-filter alone gives). Target: RMSE <= 1.3 x the effort noise.",
            " *Against the noise-free twin*: the same prediction against the effort of the"
            " run's noise-free twin (same motion), through the same filter where the model"
-           " is filtered: the model's own error, without the noise.",
+           " is filtered: the model's error without the effort's noise. *From the twin's"
+           " inputs*: the model fed the twin's q, qd (through the same preprocessing),"
+           " against the same: its error with no sensor noise at all (the rest of the"
+           " column before is what the noisy q, qd cost; empty where not measured).",
            "", "| variant | dataset | plant | RMSE N m | effort noise N m (filtered) |"
            " RMSE / noise | RMSE / filtered noise | R^2 | R^2 ceiling | RMSE against the"
-           " raw measured effort N m | RMSE against the noise-free twin N m |",
-           "|---|---|---|---|---|---|---|---|---|---|---|"]
+           " raw measured effort N m | RMSE against the noise-free twin N m | the same,"
+           " from the twin's inputs N m |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         variants = [(r["variant"], r["none"]["effort_per_joint"])]
         if "effort_post_filtered_per_joint" in r["none"]:
@@ -824,7 +840,8 @@ def _per_joint_lines(payload: dict[str, Any]) -> list[str]:
                 f" {j6(rec, 'rmse_over_noise', '.2f')} |"
                 f" {j6(rec, 'rmse_over_filtered_noise', '.2f')} | {j6(rec, 'r2', '.4f')} |"
                 f" {j6(rec, 'r2_ceiling', '.4f')} | {j6(rec, 'rmse_against_raw_Nm')} |"
-                f" {j6(rec, 'rmse_against_noise_free_Nm')} |")
+                f" {j6(rec, 'rmse_against_noise_free_Nm')} |"
+                f" {j6(rec, 'rmse_noise_free_inputs_Nm')} |")
     out += ["", "Their isolation without payload (N / N m), the serial route against the"
             " truth through the GPs' filter (zero here), the baseline raw and through the"
             " same filter:", "", "| variant | dataset | plant | serial | Newton–Euler |"

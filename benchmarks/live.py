@@ -126,6 +126,21 @@ class Setup:
     inputs: str = "recorded"
 
 
+#: ``--inputs``: a label -> the GPs' input preprocessing (kind, where qd comes from)
+INPUTS: dict[str, tuple[str, str]] = {
+    "recorded": ("recorded", "recorded"), "causal": ("causal", "recorded"),
+    "parallel": ("parallel", "recorded"), "parallel_from_q": ("parallel", "from_q")}
+
+
+def _prep(inputs: str) -> InputPreprocessing:
+    kind, velocity = INPUTS[inputs]
+    return InputPreprocessing(kind, velocity=velocity)
+
+
+def _inputs_label(inputs: str) -> str:
+    return {"parallel_from_q": "parallel inputs, qd from q"}.get(inputs, f"{inputs} inputs")
+
+
 def _quiet() -> None:
     for name in ("lightning", "lightning.pytorch", "lightning.fabric"):
         logging.getLogger(name).setLevel(logging.ERROR)
@@ -160,7 +175,9 @@ def train_model(kind: str, features: str, prior: str, train_path: Path, setup: S
     cls = EffortGP if kind == "effort" else WrenchGP
     dm = PayloadDataModule(str(train_path), split="shuffled_rows", val_fraction=0.1,
                            test_fraction=0.1, subsample=setup.rows, batch_size=setup.batch_size,
-                           seed=0, generate_missing=False, input_preprocessing=setup.inputs)
+                           seed=0, generate_missing=False,
+                           input_preprocessing=_prep(setup.inputs).kind,
+                           input_velocity=_prep(setup.inputs).velocity)
     pl.seed_everything(0, verbose=False)
     model = cls(features=features, num_inducing=setup.inducing, lr=setup.lr, prior=prior,
                 plot_trajectory=None)
@@ -177,7 +194,7 @@ def train_model(kind: str, features: str, prior: str, train_path: Path, setup: S
     rows = dm.split_rows("test")
     rows = np.random.default_rng(0).choice(rows, size=min(5000, len(rows)), replace=False)
     ds_train = read_dataset(train_path)
-    frame = InputPreprocessing(setup.inputs).apply(
+    frame = _prep(setup.inputs).apply(
         ds_train.frame, ds_train.metadata.sample_rate_hz).iloc[np.sort(rows)]
     fs = model.feature_set
     x = torch.from_numpy(frame[list(fs.inputs)].to_numpy(dtype=np.float64, copy=True))
@@ -306,7 +323,7 @@ def evaluate(serial: Any, baseline: NewtonEulerPredictor, live_path: Path,
                                                                        copy=True))
     tids = ds.frame["trajectory_id"].to_numpy()
     rate = ds.metadata.sample_rate_hz
-    prep = InputPreprocessing(inputs)
+    prep = _prep(inputs)
     res = stream(serial, baseline, sensors, inputs=prep.stream(rate),
                  trajectory_id=tids, variance=True)
     compared: dict[str, dict[str, float]] = {}
@@ -316,7 +333,7 @@ def evaluate(serial: Any, baseline: NewtonEulerPredictor, live_path: Path,
             for name, (pred, var) in {"live (LivePredictor, variance)": (serial, True),
                                       **compare}.items():
                 r = stream(pred, baseline, sensors[:k], variance=var, trajectory_id=tids[:k],
-                           inputs=InputPreprocessing(inputs).stream(rate))
+                           inputs=_prep(inputs).stream(rate))
                 got = compared.setdefault(name, {"times": [], "cpu": []})
                 got["times"] += r["t_serial"]
                 got["cpu"] += r["t_serial_cpu"]
@@ -577,7 +594,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 SerialPredictor(effort.gp, wrench.gp).precompute(variance=False), False),
                        "deployed file, prior traced, variance": (
                 deployed_predictor(effort.gp, wrench.gp), True)}
-            label = name if setup.inputs == "recorded" else f"{name}, {setup.inputs} inputs"
+            label = (name if setup.inputs == "recorded"
+                     else f"{name}, {_inputs_label(setup.inputs)}")
             row: dict[str, Any] = {"variant": label, **common, "inputs": setup.inputs,
                                    "effort_model": e_rec, "wrench_model": w_rec}
             for p, path in live.items():
@@ -702,7 +720,7 @@ def markdown(payload: dict[str, Any]) -> str:
         plant = r["plant"] + _tare_label(r.get("ft_tare", False), r.get("noise", "none"))
         variant = r["variant"]
         if "effort_model" not in r and r.get("inputs", "recorded") != "recorded":
-            variant += f" (beside the {r['inputs']}-input GPs, the same run)"
+            variant += f" (beside the GPs of {_inputs_label(r['inputs'])}, the same run)"
         lines.append(
             f"| {variant} | {r['dataset']} | {plant} | {sr} | {eff} |"
             f" {_f(n['wrench']['r2'])} | {_f(n['iso_force_N'])} / {_f(n['iso_torque_Nm'], '.4f')} |"
@@ -782,7 +800,7 @@ def markdown(payload: dict[str, Any]) -> str:
         for r in cmp_rows:
             c = r["none"]["latency_compare_ms"]
             inputs = r.get("inputs", "recorded")
-            plant = r["plant"] + ("" if inputs == "recorded" else f", {inputs} inputs")
+            plant = r["plant"] + ("" if inputs == "recorded" else f", {_inputs_label(inputs)}")
             lines.append(f"| {r['dataset']} | {plant} | " + " | ".join(
                 f"{c[n]['p50']:.2f} / {c[n]['p99']:.2f} (CPU {c[n]['cpu']['p50']:.2f} /"
                 f" {c[n]['cpu']['p99']:.2f})" for n in names) + " |")
@@ -931,11 +949,12 @@ def main(argv: list[str] | None = None) -> int:
                     help="the variants of the realistic-noise rows (both plants, re-zeroed)")
     ap.add_argument("--realistic-datasets", nargs="+", default=list(DATASETS),
                     choices=DATASETS)
-    ap.add_argument("--inputs", default="recorded", choices=["recorded", "causal", "parallel"],
+    ap.add_argument("--inputs", default="recorded", choices=list(INPUTS),
                     help="the GPs' input preprocessing (InputPreprocessing): the recorded "
                          "columns, qdd rebuilt causally, or parallel filtering (every signal, "
-                         "inputs and targets, through one causal low-pass); training and "
-                         "live alike")
+                         "inputs and targets, through one causal low-pass), or that with qd "
+                         "the backward difference of q (parallel_from_q); training and live "
+                         "alike")
     ap.add_argument("--merge", action="store_true",
                     help="keep the rows of results/live.json of the conditions not run now")
     ap.add_argument("--retrain", action="store_true", help="ignore cached checkpoints")

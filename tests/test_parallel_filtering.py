@@ -19,6 +19,7 @@ import torch
 
 from torch_payload.datasets import (
     EFFORT_COLUMNS,
+    Q_COLUMNS,
     QD_COLUMNS,
     QDD_COLUMNS,
     SENSOR_COLUMNS,
@@ -120,6 +121,49 @@ def test_refusals_and_the_round_trip() -> None:
         prep.stream(RATE, ["q_1", "effort_1"])
 
 
+@pytest.mark.parametrize("kind", ["parallel", "causal"])
+def test_qd_from_q_streams_as_it_trains_and_ignores_the_recorded_qd(kind: str) -> None:
+    """``velocity="from_q"``: the whole-frame build equals the per-sample one (1e-12); qd is
+    the backward difference of q (unfiltered under "causal"; under "parallel" that of the
+    filtered q, the filter being linear: 1e-9), qdd the difference of that qd, and the
+    recorded qd columns are not read at all."""
+    frame = _frame()
+    for j, c in enumerate(Q_COLUMNS):  # a smooth q (its difference is of order 1 rad/s)
+        frame[c] = np.cos(2.0 * frame["t"] + j) + 1e-5 * np.round(frame[c] * 10)
+    prep = InputPreprocessing(kind, 10.0, velocity="from_q")
+    train = prep.apply(frame, RATE)
+    np.testing.assert_allclose(_streamed(prep, frame), train[list(SENSOR_COLUMNS)].to_numpy(),
+                               rtol=0, atol=1e-12)
+    other = frame.copy()
+    other[list(QD_COLUMNS)] = 7.0
+    assert prep.apply(other, RATE).equals(train)
+    tid = frame["trajectory_id"].to_numpy()
+    for k in np.unique(tid):
+        rows = tid == k
+        q = train.loc[rows, list(Q_COLUMNS)].to_numpy()
+        qd = train.loc[rows, list(QD_COLUMNS)].to_numpy()
+        np.testing.assert_allclose(qd[1:], np.diff(q, axis=0) * RATE, rtol=0, atol=1e-9)
+        assert (qd[0] == 0).all()
+        if kind == "parallel":
+            qdd = train.loc[rows, list(QDD_COLUMNS)].to_numpy()
+            np.testing.assert_allclose(qdd[1:], np.diff(qd, axis=0) * RATE, rtol=0, atol=1e-9)
+    assert "qd from the backward difference of q" in prep.describe()
+
+
+def test_velocity_refusals_and_round_trip() -> None:
+    with pytest.raises(ValueError, match="input_velocity: 'from_q' rebuilds qd"):
+        InputPreprocessing("recorded", velocity="from_q")
+    with pytest.raises(ValueError, match="input_velocity: expected one of recorded, from_q"):
+        InputPreprocessing("parallel", velocity="encoder")
+    prep = InputPreprocessing("parallel", 8.0, 2, velocity="from_q")
+    assert InputPreprocessing.from_dict(prep.to_dict()) == prep
+    # a checkpoint from before the field: the recorded qd
+    assert InputPreprocessing.from_dict({"kind": "parallel", "cutoff_hz": 8.0}).velocity == \
+        "recorded"
+    with pytest.raises(ValueError, match="qd from q needs q"):
+        prep.stream(RATE, [*QD_COLUMNS, *QDD_COLUMNS])
+
+
 def test_noise_gain_is_the_std_of_filtered_white_noise() -> None:
     """noise_gain against a Monte Carlo: 400,000 samples of white noise through the causal
     filter. The filtered noise is correlated over ~1/(gain^2) = 6 samples, so the std's
@@ -204,6 +248,35 @@ def test_data_module_rows_equal_the_live_stream(recordings: dict[str, Path],
     raw = ds.frame[list(fs.targets)].to_numpy()
     assert np.abs(dm.train_arrays()[1].numpy().std(0)
                   - raw[dm.split_rows("train")].std(0)).max() > 0
+
+
+def test_qd_from_q_is_nearer_the_noise_free_twin(recordings: dict[str, Path]) -> None:
+    """On the simulator's realistic noise (an 18-bit encoder's q, a 3e-3 rad/s white qd)
+    the parallel-filtered qd from q carries less noise than the recorded one: against the
+    noise-free twin built the same way (so that the difference's half-sample lag, which
+    training and live share, is not counted), measured here 0.09x for qd and 0.14x for
+    qdd (0.6x and 0.5x allowed: the claim is "less", the margin is wide); served so by the
+    data module (its summary says so)."""
+    noisy, twin = (read_dataset(recordings[k]) for k in ("test", "twin"))
+    rate = noisy.metadata.sample_rate_hz
+    err = {}
+    for velocity in ("recorded", "from_q"):
+        prep = InputPreprocessing("parallel", velocity=velocity)
+        got, exact = (prep.apply(d.frame, rate) for d in (noisy, twin))
+        err[velocity] = [float(np.sqrt(((got[c] - exact[c]) ** 2).to_numpy().mean(0)).max())
+                         for c in (list(QD_COLUMNS), list(QDD_COLUMNS))]
+    assert err["from_q"][0] < 0.6 * err["recorded"][0], err
+    assert err["from_q"][1] < 0.5 * err["recorded"][1], err
+    dm = PayloadDataModule(str(recordings["test"]), features="effort", val_fraction=0.5,
+                           test_fraction=0.0, input_preprocessing="parallel",
+                           input_velocity="from_q", generate_missing=False)
+    dm.setup()
+    assert dm.summary["input_preprocessing"]["velocity"] == "from_q"
+    want = InputPreprocessing("parallel", velocity="from_q").apply(noisy.frame, rate)
+    rows = dm.split_rows("train")
+    np.testing.assert_allclose(dm.train_arrays()[0].numpy(),
+                               want[list(dm.feature_set.inputs)].to_numpy()[rows],
+                               rtol=0, atol=1e-12)
 
 
 def _fit(path: Path, kind: str) -> EffortGP:

@@ -180,6 +180,9 @@ class PayloadDataModule(pl.LightningDataModule):
             summary.
         input_cutoff_hz: that low-pass's cut-off [Hz] (``None``: unfiltered; not with
             ``"parallel"``).
+        input_velocity: where qd comes from: ``"recorded"`` (default) or ``"from_q"`` (the
+            backward difference of q, and qdd that of the rebuilt qd; with ``"causal"`` or
+            ``"parallel"``).
     """
 
     def __init__(
@@ -203,9 +206,11 @@ class PayloadDataModule(pl.LightningDataModule):
         sensor_frame: str | None = None,
         input_preprocessing: str = "recorded",
         input_cutoff_hz: float | None = DEFAULT_CUTOFF_HZ,
+        input_velocity: str = "recorded",
     ) -> None:
         super().__init__()
-        self.input_preprocessing = InputPreprocessing(input_preprocessing, input_cutoff_hz)
+        self.input_preprocessing = InputPreprocessing(input_preprocessing, input_cutoff_hz,
+                                                      velocity=input_velocity)
         # "features" is the model's hyperparameter too; Lightning refuses the same key with
         # two values in the logged hparams, so the data module does not log its copy.
         self.save_hyperparameters(ignore=["features"])

@@ -446,6 +446,12 @@ class LivePredictor:
     <torch_payload.models.SerialPredictor.forward>` (the wrench model reads the predicted
     efforts, prior included).
 
+    One row (``live``'s per-sample call) runs the same buffers and operations in numpy
+    (:class:`~torch_payload.models.export.RowGP`: 0.38 ms a serial call against 0.78 ms
+    through the TorchScript interpreter, whose per-operation cost dominates a single row;
+    equal to it to 1e-12, the float32 variance to 1e-6, tested); a batch runs the
+    TorchScript.
+
     A prior only shifts a GP's mean, so the variance is the file's: never below the exact
     one. The mean equals the exact (``SerialPredictor.precompute``) one to rounding
     (float64 both; tested to 1e-6 relative).

@@ -40,6 +40,7 @@ from live import (
     VARIANTS,
     Setup,
     _generate,
+    _inputs_label,
     _plant_args,
     _quiet,
     baseline_for,
@@ -119,7 +120,8 @@ def markdown(result: dict[str, Any]) -> str:
         "## `live --identify` on realistic sensors (`live_identify.py`)",
         "",
         f"`run_live(..., identify=True)` (what `torch-payload live --identify` runs): the"
-        f" models of `live.py`'s row *{VARIANT}, parallel inputs*; 20 new trajectories"
+        f" models of `live.py`'s row *{VARIANT}, {_inputs_label(result['setup']['inputs'])}*"
+        "; 20 new trajectories"
         f" (seed 7007) holding the {PAYLOAD_NAME}, `realistic` noise, the F/T sensor re-zeroed"
         " at each trajectory's starting rest (offsets known). Online RLS over the whole"
         " stream (155-240 s) on the F/T route (calibrated gripper subtracted) and on the"
@@ -169,6 +171,8 @@ def main() -> None:
     ap.add_argument("--plants", nargs="+", default=["nominal", "perturbed"],
                     choices=["nominal", "perturbed"])
     ap.add_argument("--plant-seed", type=int, default=1)
+    ap.add_argument("--inputs", default="parallel", choices=["parallel", "parallel_from_q"],
+                    help="the models' input preprocessing (live.py --inputs)")
     ap.add_argument("--no-readme", action="store_true")
     args = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
@@ -176,7 +180,7 @@ def main() -> None:
     import torch
 
     torch.set_num_threads(1)
-    setup = Setup(100, 5000, 256, 30, 500, 0.02, 20, 7007, "parallel")
+    setup = Setup(100, 5000, 256, 30, 500, 0.02, 20, 7007, args.inputs)
     t0 = time.perf_counter()
     rows = [run_one(ds, plant, args.plant_seed if plant != "nominal" else 0, setup)
             for plant in args.plants for ds in args.datasets]

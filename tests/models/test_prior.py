@@ -341,6 +341,40 @@ def test_calibrate_chooses_each_joints_coulomb_velocity() -> None:
     torch.testing.assert_close(prior(x), y, rtol=0, atol=1e-7)
 
 
+def test_a_joint_that_never_moved_keeps_its_urdf_terms() -> None:
+    """Joint 5 at rest in every training row (qd and qdd exactly 0, as qd from an encoder's q
+    gives for a joint that holds still): the rows say nothing of its friction, damping or
+    rotor inertia, so it keeps the URDF's, v_c included (before, the solver's rounding on the
+    zero columns, scaled to unit norm, came out as coefficients of 1e287); its offset is
+    fitted (the unit's: 0), the other joints are recovered as before, and moving joint 5
+    later predicts the URDF's torque (the unit's joint 5 is the URDF's but for friction and
+    damping, which these rows cannot show)."""
+    fs = resolve_features(PHYSICS)
+    unit = RigidBodyPrior(fs, URDF)
+    with torch.no_grad():
+        unit.friction.mul_(1.3)
+        unit.damping.mul_(0.7).add_(0.05)
+    x = _states((3000,), seed=5)
+    x[:500, 6:12] *= 1e-2
+    x[:, [10, 16]] = 0.0  # qd_5, qdd_5
+    y = unit(x)
+    prior = RigidBodyPrior(fs, URDF)
+    urdf = RigidBodyPrior(fs, URDF)
+    prior.calibrate(x, y)
+    for name in ("friction", "damping", "rotor_inertia"):
+        got, want = getattr(prior, name), getattr(unit, name)
+        assert bool(torch.isfinite(got).all()), name
+        assert float(got[4]) == float(getattr(urdf, name)[4]), name  # kept
+        keep = [0, 1, 2, 3, 5]
+        torch.testing.assert_close(got[keep], want[keep], rtol=1e-6, atol=1e-8)
+    torch.testing.assert_close(prior(x), y, rtol=0, atol=1e-7)
+    moving = _states((200,), seed=6)
+    with torch.no_grad():
+        e5, e5_urdf = prior(moving)[:, 4], urdf(moving)[:, 4]
+    torch.testing.assert_close(e5, e5_urdf, rtol=0, atol=1e-6)
+    assert float(prior.coulomb_velocity[4]) == float(urdf.coulomb_velocity[4])
+
+
 def test_a_prior_saved_with_one_coulomb_velocity_loads_it_for_every_joint() -> None:
     """A checkpoint of before the per-joint v_c holds one number: every joint takes it."""
     fs = resolve_features(PHYSICS)

@@ -434,7 +434,7 @@ class RigidBodyPrior(ChainDynamics):
                 if L is not None:
                     assert keep is not None
                     delta = torch.zeros(10 * n, dtype=torch.float64)
-                    delta[keep] = sol[A.shape[-1] - len(keep):]
+                    delta[keep] = sol[A.shape[-1] - len(keep):].nan_to_num(0.0)
                     self.phi_links.copy_(phi0 + delta.reshape(n, 10))
             fits.append((vc, sol, rms, self.phi_links.clone()))
         k = len(joints)
@@ -455,13 +455,16 @@ class RigidBodyPrior(ChainDynamics):
             _, sol, _, phi = best
             vcs = [best[0]] * k
         self.phi_links.copy_(phi)
+        c_f = names.index("friction") if "friction" in names else None
         for i, j in enumerate(joints):
+            if c_f is not None and not bool(torch.isfinite(sol[c_f * k + i])):
+                continue  # the joint's Coulomb shape is not in the rows: its v_c is kept
             self.coulomb_velocity[j] = vcs[i]
-        k = len(joints)
         for c, name in enumerate(names):
             buf = getattr(self, name)
             for i, j in enumerate(joints):
-                buf[j] = sol[c * k + i]
+                if bool(torch.isfinite(sol[c * k + i])):  # NaN: not in the rows, kept
+                    buf[j] = sol[c * k + i]
         out: dict[str, object] = {}
         if L is not None and keep is not None:
             dphi = (phi - phi0).reshape(-1)
@@ -488,6 +491,10 @@ class RigidBodyPrior(ChainDynamics):
                         -1)
         return out[:, self.target_index].reshape(*batch, self.feature_set.num_tasks)
 
+
+#: A calibration column whose norm is below this fraction of the largest column's is taken
+#: as zero (not in the rows): float64 rounding of sums of O(1) terms is ~1e-16 relative.
+ZERO_COLUMN_RTOL: Final = 1e-12
 
 #: The buffers (per joint) each calibration term fits, in the design matrix's order.
 _TERM_BUFFERS: Final[dict[str, tuple[str, ...]]] = {
@@ -535,14 +542,24 @@ def _weighted_lstsq(A: torch.Tensor, r: torch.Tensor) -> tuple[torch.Tensor, tor
     residual's rms (two passes: the joints' efforts differ by 100x on a UR); columns scaled
     to unit norm, SVD with a relative cut-off. Returns the solution ``(p,)`` and each
     joint's residual rms ``(k,)`` (what the v_c candidates are compared by; the weighted
-    sum of squares is not: the weights make it N k for every candidate)."""
+    sum of squares is not: the weights make it N k for every candidate).
+
+    A column that is numerically zero (norm below :data:`ZERO_COLUMN_RTOL` of the largest):
+    the rows say nothing of its term, e.g. the velocity terms of a joint that never moved
+    (its qd from q exactly 0). Its solution is NaN (the caller keeps the value it had);
+    scaling it to unit norm would have turned the solver's rounding into a coefficient of
+    1e287."""
     w = torch.ones(r.shape[1], dtype=r.dtype)
+    norms = A.reshape(-1, A.shape[-1]).norm(dim=0)
+    live = norms > ZERO_COLUMN_RTOL * norms.max().clamp_min(1e-300)
+    sol = torch.full((A.shape[-1],), float("nan"), dtype=A.dtype)
+    Al = A[..., live]
     for _ in range(2):
-        Aw = (A * w[None, :, None]).reshape(-1, A.shape[-1])
+        Aw = (Al * w[None, :, None]).reshape(-1, Al.shape[-1])
         scale = Aw.norm(dim=0).clamp_min(1e-300)
-        sol = torch.linalg.lstsq(Aw / scale, (r * w).reshape(-1, 1), rcond=1e-10,
-                                 driver="gelsd").solution[:, 0] / scale
-        res = r - A @ sol
+        sol[live] = torch.linalg.lstsq(Aw / scale, (r * w).reshape(-1, 1), rcond=1e-10,
+                                       driver="gelsd").solution[:, 0] / scale
+        res = r - Al @ sol[live]
         rms = res.square().mean(0).sqrt()
         w = 1.0 / rms.clamp_min(1e-12)
     return sol, rms

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -63,6 +64,17 @@ def _streamed(prep: InputPreprocessing, frame: pd.DataFrame) -> np.ndarray:
     return torch.stack(rows).numpy()
 
 
+def _assert_differences(frame: pd.DataFrame, of: Sequence[str], cols: Sequence[str]) -> None:
+    """In each trajectory ``cols`` is the backward difference of ``of`` (1e-9), 0 at its first
+    sample."""
+    tid = frame["trajectory_id"].to_numpy()
+    for k in np.unique(tid):
+        rows = tid == k
+        x, d = frame.loc[rows, list(of)].to_numpy(), frame.loc[rows, list(cols)].to_numpy()
+        np.testing.assert_allclose(d[1:], np.diff(x, axis=0) * RATE, rtol=0, atol=1e-9)
+        assert (d[0] == 0).all()
+
+
 def test_training_frame_and_live_stream_build_the_same_values() -> None:
     """Every column (inputs and targets) of the whole-frame build equals the per-sample
     build, restarted per trajectory. Both run the same float64 second-order sections in the
@@ -80,12 +92,7 @@ def test_training_frame_and_live_stream_build_the_same_values() -> None:
     # qdd is the low-passed backward difference of qd, which is the backward difference of
     # the low-passed qd (the filter is linear and time-invariant: exact to rounding)
     tid = frame["trajectory_id"].to_numpy()
-    for k in np.unique(tid):
-        rows = tid == k
-        qd_f = train.loc[rows, list(QD_COLUMNS)].to_numpy()
-        qdd_f = train.loc[rows, list(QDD_COLUMNS)].to_numpy()
-        np.testing.assert_allclose(qdd_f[1:], np.diff(qd_f, axis=0) * RATE, rtol=0, atol=1e-9)
-        assert (qdd_f[0] == 0).all()
+    _assert_differences(train, QD_COLUMNS, QDD_COLUMNS)
     # the filter starts at rest on each trajectory's first sample: no start transient
     firsts = np.r_[True, tid[1:] != tid[:-1]]
     others = [c for c in SENSOR_COLUMNS if c not in QDD_COLUMNS]
@@ -137,16 +144,9 @@ def test_qd_from_q_streams_as_it_trains_and_ignores_the_recorded_qd(kind: str) -
     other = frame.copy()
     other[list(QD_COLUMNS)] = 7.0
     assert prep.apply(other, RATE).equals(train)
-    tid = frame["trajectory_id"].to_numpy()
-    for k in np.unique(tid):
-        rows = tid == k
-        q = train.loc[rows, list(Q_COLUMNS)].to_numpy()
-        qd = train.loc[rows, list(QD_COLUMNS)].to_numpy()
-        np.testing.assert_allclose(qd[1:], np.diff(q, axis=0) * RATE, rtol=0, atol=1e-9)
-        assert (qd[0] == 0).all()
-        if kind == "parallel":
-            qdd = train.loc[rows, list(QDD_COLUMNS)].to_numpy()
-            np.testing.assert_allclose(qdd[1:], np.diff(qd, axis=0) * RATE, rtol=0, atol=1e-9)
+    _assert_differences(train, Q_COLUMNS, QD_COLUMNS)
+    if kind == "parallel":
+        _assert_differences(train, QD_COLUMNS, QDD_COLUMNS)
     assert "qd from the backward difference of q" in prep.describe()
 
 

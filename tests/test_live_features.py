@@ -64,12 +64,17 @@ def test_live_refuses_models_whose_inputs_were_built_differently() -> None:
     assert _input_preprocessing(old, old).kind == "recorded"
     with pytest.raises(ValueError, match="inputs were built differently"):
         _input_preprocessing(causal, old)
+    from_q = SimpleNamespace(data_summary={"input_preprocessing": {
+        "kind": "causal", "cutoff_hz": 10.0, "velocity": "from_q"}})
+    assert _input_preprocessing(from_q, from_q).velocity == "from_q"
+    with pytest.raises(ValueError, match="inputs were built differently"):
+        _input_preprocessing(causal, from_q)
 
 
-def _tiny_models(tmp_path: Path, kind: str) -> dict[str, Path]:
+def _tiny_models(tmp_path: Path, kind: str, **kw: Any) -> dict[str, Path]:
     ckpts = {}
     for name, cls in (("effort", EffortGP), ("wrench", WrenchGP)):
-        dm = _module(tmp_path / "train.parquet", kind, subsample=400)
+        dm = _module(tmp_path / "train.parquet", kind, subsample=400, **kw)
         trainer = pl.Trainer(max_epochs=1, accelerator="cpu", devices=1, logger=False,
                              enable_checkpointing=False, enable_progress_bar=False,
                              enable_model_summary=False)
@@ -114,6 +119,19 @@ def test_live_with_parallel_filtering_scores_the_filtered_effort(tmp_path: Path)
     # the filter takes most of the F/T white noise out of the baseline's isolation too
     assert iso["Newton-Euler, same filter"]["force_rmse_N"] < iso["Newton-Euler"]["force_rmse_N"]
     assert "filtered noise" in result.table()
+
+
+def test_live_with_qd_from_q_models_rebuilds_qd_from_the_encoder(tmp_path: Path) -> None:
+    """Parallel models whose qd came from q (``input_velocity="from_q"``): live reads that
+    from the checkpoints, says so and streams with it."""
+    ckpts = _tiny_models(tmp_path, "parallel", input_velocity="from_q")
+    result = run_live(ckpts["effort"], ckpts["wrench"], trajectories=1, seed=3,
+                      noise="realistic", out_dir=tmp_path / "live", progress=False,
+                      calibration_s=5.0)
+    assert result.info["input_preprocessing"] == {"kind": "parallel", "cutoff_hz": 10.0,
+                                                  "order": 4, "velocity": "from_q"}
+    assert any("qd from the backward difference of q" in n for n in result.info["notes"])
+    assert np.isfinite(result.metrics["effort (serial, 1st model)"]["rmse"])
 
 
 def test_replay_with_parallel_filtering_isolates_from_the_filtered_measurement(

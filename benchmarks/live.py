@@ -176,8 +176,8 @@ def train_model(kind: str, features: str, prior: str, train_path: Path, setup: S
     dm = PayloadDataModule(str(train_path), split="shuffled_rows", val_fraction=0.1,
                            test_fraction=0.1, subsample=setup.rows, batch_size=setup.batch_size,
                            seed=0, generate_missing=False,
-                           input_preprocessing=_prep(setup.inputs).kind,
-                           input_velocity=_prep(setup.inputs).velocity)
+                           input_preprocessing=INPUTS[setup.inputs][0],
+                           input_velocity=INPUTS[setup.inputs][1])
     pl.seed_everything(0, verbose=False)
     model = cls(features=features, num_inducing=setup.inducing, lr=setup.lr, prior=prior,
                 plot_trajectory=None)
@@ -319,6 +319,7 @@ def evaluate(serial: Any, baseline: NewtonEulerPredictor, live_path: Path,
     (``latency_compare_ms``).
     """
     ds = read_dataset(live_path)
+    twin_ds = None if twin is None else read_dataset(twin)
     sensors = torch.from_numpy(ds.frame[list(SENSOR_COLUMNS)].to_numpy(dtype=np.float64,
                                                                        copy=True))
     tids = ds.frame["trajectory_id"].to_numpy()
@@ -344,8 +345,8 @@ def evaluate(serial: Any, baseline: NewtonEulerPredictor, live_path: Path,
     Y = regressor(s.w, s.al, s.a, s.g)
     if ds.metadata.phi_payload is not None:
         s_true = s
-        if twin is not None:
-            Tt = read_dataset(twin).tensors()
+        if twin_ds is not None:
+            Tt = twin_ds.tensors()
             if Tt["q"].shape != T["q"].shape:
                 raise RuntimeError(f"{twin}: not the noise-free twin of {live_path}")
             s_true = kin(Tt["q"], Tt["qd"], Tt["qdd"])
@@ -422,17 +423,16 @@ def evaluate(serial: Any, baseline: NewtonEulerPredictor, live_path: Path,
         res["serial_effort"].to(target), target, ds, noise_gain=prep.noise_gain(rate),
         raw=T["effort"])
     exact_effort = None
-    if twin is not None:
+    if twin_ds is not None:
         # the model's error without the noise: against the noise-free twin's effort (the
         # same motion), through the GPs' filter where they are parallel-filtered
-        exact_effort = read_dataset(twin).tensors()["effort"]
+        exact_effort = twin_ds.tensors()["effort"]
         exact_gp = filtered(exact_effort) if prep.filters_targets else exact_effort
         err = (res["serial_effort"].to(exact_gp) - exact_gp).pow(2).mean(0).sqrt()
         # and the same model fed the twin's inputs (the same preprocessing, in batch: equal
-        # to the stream, tests/test_live_features.py): its error with no sensor noise at
-        # all; what lies between the two is what the noisy inputs cost
-        tw = read_dataset(twin)
-        s_tw = torch.from_numpy(prep.apply(tw.frame, rate)[list(SENSOR_COLUMNS)].to_numpy(
+        # to the stream, tests/test_parallel_filtering.py): its error with no sensor noise
+        # at all; what lies between the two is what the noisy inputs cost
+        s_tw = torch.from_numpy(prep.apply(twin_ds.frame, rate)[list(SENSOR_COLUMNS)].to_numpy(
             dtype=np.float64, copy=True))
         with torch.no_grad():
             e_tw = serial(s_tw, variance=False).effort

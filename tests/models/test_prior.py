@@ -317,7 +317,87 @@ def test_calibrate_recovers_a_units_friction_rotor_inertia_and_gripper() -> None
         torch.testing.assert_close(getattr(prior, name), getattr(unit, name), rtol=1e-7,
                                    atol=1e-9)
     torch.testing.assert_close(prior(x), y, rtol=0, atol=1e-7)
+    # a friction that is one tanh comes back as one: its shape's other scales stay zero
+    torch.testing.assert_close(prior.friction_shape, torch.zeros_like(prior.friction_shape),
+                               rtol=0, atol=1e-7)
     assert prior.calibration is out
+
+
+def _shaped_unit(fs: object) -> tuple[RigidBodyPrior, torch.Tensor]:
+    """A unit whose Coulomb friction is not one tanh: the default v_c's f_c plus a dip and a
+    slower rise (a Stribeck-like shape), different per joint; returns it and its shape."""
+    unit = RigidBodyPrior(fs, URDF)  # type: ignore[arg-type]
+    vk = unit.friction_shape_velocity.tolist()
+    shape = torch.zeros_like(unit.friction_shape)
+    g = torch.Generator().manual_seed(11)
+    for j in range(6):
+        for c, v in enumerate(vk):
+            if v != float(unit.coulomb_velocity[j]):
+                shape[j, c] = float(torch.randn((), generator=g, dtype=torch.float64))
+    with torch.no_grad():
+        unit.friction.mul_(1.3)
+        unit.friction_shape.copy_(shape)
+    return unit, shape
+
+
+def _per_scale(p: RigidBodyPrior) -> torch.Tensor:
+    """``(n, K)``: the shape's coefficients with f_c added at the joint's own v_c."""
+    own = torch.isclose(p.friction_shape_velocity[None, :], p.coulomb_velocity[:, None])
+    assert bool((own.sum(1) == 1).all())
+    return p.friction_shape + own * p.friction[:, None]
+
+
+def test_calibrate_recovers_a_friction_shape_that_is_not_one_tanh() -> None:
+    """Oracle: the unit's own torques, made with shape coefficients at every scale but its
+    v_c. The default calibration finds them and f_c back; without the shape term (one tanh,
+    as before) the same rows leave a residual and a worse prediction on new states."""
+    fs = resolve_features("effort")
+    unit, _ = _shaped_unit(fs)
+    x = _states((4000,), seed=12)
+    x[:2000, 6:12] *= 1e-2  # slow rows, where the shape shows
+    x[:1000, 6:12] *= 1e-2
+    y = unit(x)
+    prior = RigidBodyPrior(fs, URDF)
+    out = prior.calibrate(x, y)
+    assert "friction_shape" in out["terms"]  # type: ignore[operator]
+    # each scale's whole coefficient: f_c belongs to the joint's own v_c (which the first,
+    # one-tanh stage may pick at another scale than the unit's)
+    torch.testing.assert_close(_per_scale(prior), _per_scale(unit), rtol=1e-5, atol=1e-6)
+    new = _states((1000,), seed=13)
+    new[:, 6:12] *= 3e-3
+    one_tanh = RigidBodyPrior(fs, URDF)
+    one_tanh.calibrate(x, y, terms=("friction", "rotor_inertia", "offset", "load_friction"))
+    assert bool((one_tanh.friction_shape == 0).all())
+    with torch.no_grad():
+        err = (prior(new) - unit(new)).abs().max()
+        err_one = (one_tanh(new) - unit(new)).square().mean().sqrt()
+    assert float(err) < 1e-5
+    assert float(err_one) > 0.05  # what the shape term is for
+
+
+def test_a_joint_that_hardly_moves_gets_no_cancelling_shape_coefficients() -> None:
+    """Joint 5 turning at micro-radians per second (a wrist on Cartesian paths) with effort
+    noise: every tanh(qd / v) is then in its linear range, collinear with qd. The weak
+    prior on the Coulomb columns (the joint's effort rms) keeps its coefficients of the
+    size of its torques; without it they came out at 1e7, cancelling (live.py's perturbed
+    unit)."""
+    fs = resolve_features("effort")
+    unit, _ = _shaped_unit(fs)
+    x = _states((3000,), seed=14)
+    x[:1500, 6:12] *= 1e-2
+    x[:, 10] *= 1e-6
+    g = torch.Generator().manual_seed(15)
+    y = unit(x) + 0.01 * torch.randn(3000, 6, generator=g, dtype=torch.float64)
+    prior = RigidBodyPrior(fs, URDF)
+    prior.calibrate(x, y)
+    bound = 3 * float(y[:, 4].square().mean().sqrt())
+    assert float(prior.friction_shape[4].abs().max()) < bound
+    assert abs(float(prior.friction[4])) < bound
+    moving = _states((500,), seed=16)
+    moving[:, 6:12] *= 1e-2
+    with torch.no_grad():
+        e5 = (prior(moving) - unit(moving))[:, 4].square().mean().sqrt()
+    assert float(e5) < bound
 
 
 def test_calibrate_chooses_each_joints_coulomb_velocity() -> None:
@@ -486,11 +566,12 @@ def test_calibrate_recovers_offsets_load_friction_and_links() -> None:
     assert float((plain(x) - y).abs().max()) > 1e3 * float((prior(x) - y).abs().max())
 
 
-def test_a_prior_saved_before_offsets_and_load_friction_loads() -> None:
+def test_a_prior_saved_before_offsets_load_friction_and_shape_loads() -> None:
     fs = resolve_features("effort")
     prior = RigidBodyPrior(fs, URDF)
     state = {k: v for k, v in prior.state_dict().items()
-             if k not in ("effort_offset", "load_friction")}
+             if k not in ("effort_offset", "load_friction", "friction_shape",
+                          "friction_shape_velocity")}
     fresh = RigidBodyPrior(fs)
     fresh.load_state_dict(state)
     x = _states((7,))

@@ -157,6 +157,8 @@ def test_the_compiled_prior_equals_the_prior_module(models: dict[str, Any]) -> N
     for path, cls in zip(models["rigid_body_calibrated"], (EffortGP, WrenchGP), strict=True):
         gp = cls.load_from_checkpoint(str(path)).gp
         assert gp.prior is not None
+        if cls is EffortGP:  # the calibrated friction's shape is in both
+            assert bool((gp.prior.friction_shape != 0).any())
         x = _sensors(models["root"], 50)[:, [SENSOR_COLUMNS.index(c)
                                              for c in gp.feature_set.inputs]]
         fast = FastPrior(gp.prior)

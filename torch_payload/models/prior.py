@@ -53,6 +53,11 @@ gripper's inertial parameters (wrench targets). The effort model is then
 .. math:: m_\tau = \tau_{rb}(q, \dot q, \ddot q; \phi_{links} + \delta)
           + I_{rotor} \ddot q + f_v \dot q
           + (f_c + \mu\, |\tau_{rb}|) \tanh(\dot q / v_c) + o
+          + \sum_k c_k \tanh(\dot q / v_k)
+
+(the last sum, ``friction_shape``, is the Coulomb friction's shape through zero speed at
+the scales :data:`FRICTION_SHAPE_VELOCITIES` other than the joint's v_c: MuJoCo's soft
+frictionloss and a real gear are not one tanh).
 
 A GP on the residual of a wrong friction model has to learn a sharp function of each qd
 from a few thousand rows and does that badly on new trajectories; a few numbers per joint
@@ -91,7 +96,8 @@ from torch_payload.models.features import FeatureSet
 from torch_payload.rigid_body import PHI_NAMES, predict_wrench, regressor
 
 __all__ = ["CALIBRATION_TERMS", "COULOMB_VELOCITY", "COULOMB_VELOCITY_CANDIDATES",
-           "DEFAULT_CALIBRATION_TERMS", "PRIORS", "RigidBodyPrior", "check_prior_features"]
+           "DEFAULT_CALIBRATION_TERMS", "FRICTION_SHAPE_VELOCITIES", "PRIORS", "RigidBodyPrior",
+           "check_prior_features"]
 
 #: The prior options of :class:`~torch_payload.models.GPPredictor`.
 PRIORS: Final = ("none", "rigid_body", "rigid_body_calibrated")
@@ -118,13 +124,32 @@ _N_JOINTS: Final = len(Q_COLUMNS)
 #: v_c): gear friction grows with the carried torque; mu 0.06-0.07 on the real UR10e's J2,
 #: J3, ``usecases/identify.py``), ``links`` (the identifiable combinations of the links'
 #: inertial parameters; only with all six efforts as targets).
-CALIBRATION_TERMS: Final = ("friction", "rotor_inertia", "offset", "load_friction", "links")
+#: ``friction_shape`` (the Coulomb friction's shape through zero speed, a sum of
+#: :math:`c_k \tanh(\dot q / v_k)` at the fixed scales :data:`FRICTION_SHAPE_VELOCITIES`
+#: besides the joint's own v_c: MuJoCo's soft frictionloss, a real gear's Stribeck dip and
+#: pre-sliding are not one tanh).
+CALIBRATION_TERMS: Final = ("friction", "rotor_inertia", "offset", "load_friction", "links",
+                            "friction_shape")
 #: What ``prior="rigid_body_calibrated"`` fits (:meth:`RigidBodyPrior.calibrate`'s
 #: default): all but ``links``. On the real UR10e (``benchmarks/real_ur10e_gp.py``, 6 runs
 #: for training, 3 other runs to test) the link corrections left the calibrated physics'
 #: held-out RMSE the same to +-0.1 N m per joint (34 combinations fitted) and took 3x the
 #: time; the load friction took J2 from 4.5 to 3.9 N m and J3 from 2.2 to 1.9.
-DEFAULT_CALIBRATION_TERMS: Final = ("friction", "rotor_inertia", "offset", "load_friction")
+#: ``friction_shape``, measured with ``benchmarks/live.py`` (nominal UR5, realistic noise, qd from
+#: q; the calibrated physics on the noise-free twin of 20 new trajectories) and
+#: ``benchmarks/real_ur10e_gp.py``: see :data:`FRICTION_SHAPE_VELOCITIES`.
+DEFAULT_CALIBRATION_TERMS: Final = ("friction", "rotor_inertia", "offset", "load_friction",
+                                    "friction_shape")
+
+#: The velocity scales v_k [rad/s] of the ``friction_shape`` term, c_k tanh(qd / v_k) per
+#: joint (the joint's own v_c left out: its Coulomb f_c is that column). 92 % of the
+#: calibrated physics' squared error on new trajectories of the nominal UR5 (MuJoCo's soft
+#: frictionloss) was in rows below 0.01 rad/s, where one tanh is not the shape of the
+#: friction; the extra scales fitted on the training rows took J2 / J3 there from 0.47 /
+#: 0.49 to 0.21 / 0.23 N m (one-off, 2026-12-18), and the real UR10e's held-out runs
+#: from 4.53 / 0.96 to 4.42 / 0.90 N m on J2 / J5 (every joint lower). The candidates of
+#: v_c and two slower scales, where a gear's viscous-like Stribeck region lies.
+FRICTION_SHAPE_VELOCITIES: Final = (3e-4, 1e-3, 3e-3, 1e-2, 3e-2, 1e-1, 3e-1)
 
 #: Relative pivot below which a link combination is not fitted (the column-scaled,
 #: projected link columns' pivoted QR): rounding is ~1e-12; 1e-6 also leaves combinations
@@ -182,6 +207,8 @@ class RigidBodyPrior(ChainDynamics):
     target_index: torch.Tensor  # (T,) long, into cat(effort (6), wrench (6))
     effort_offset: torch.Tensor  # (n,) [N m], calibrated constant per joint (0: the URDF)
     load_friction: torch.Tensor  # (n,) mu, Coulomb friction per N m carried (0: the URDF)
+    friction_shape: torch.Tensor  # (n, K) [N m], c_k of tanh(qd / v_k) (0: the URDF)
+    friction_shape_velocity: torch.Tensor  # (K,) [rad/s], the v_k
 
     def __init__(
         self,
@@ -207,6 +234,10 @@ class RigidBodyPrior(ChainDynamics):
                                         dtype=torch.float64))
         self.register_buffer("effort_offset", torch.zeros(_N_JOINTS, dtype=torch.float64))
         self.register_buffer("load_friction", torch.zeros(_N_JOINTS, dtype=torch.float64))
+        self.register_buffer("friction_shape", torch.zeros(
+            _N_JOINTS, len(FRICTION_SHAPE_VELOCITIES), dtype=torch.float64))
+        self.register_buffer("friction_shape_velocity", torch.tensor(
+            FRICTION_SHAPE_VELOCITIES, dtype=torch.float64))
         pos = {c: i for i, c in enumerate(feature_set.inputs)}
         for name, cols in (("q_index", Q_COLUMNS), ("qd_index", QD_COLUMNS),
                            ("qdd_index", QDD_COLUMNS)):
@@ -247,6 +278,7 @@ class RigidBodyPrior(ChainDynamics):
         self.coulomb_velocity.fill_(self._coulomb_velocity0)
         self.effort_offset.zero_()
         self.load_friction.zero_()
+        self.friction_shape.zero_()
         self.calibration = None
         self.robot_hash = robot_hash(data)
         return self
@@ -272,16 +304,26 @@ class RigidBodyPrior(ChainDynamics):
             shape = coulomb_term(qd, self.coulomb_velocity)
             effort = (tau_rb + self.rotor_inertia * qdd + self.damping * qd
                       + (self.friction + self.load_friction * tau_rb.abs()) * shape
-                      + self.effort_offset)
+                      + self.effort_offset + self.shape_torque(qd))
         if self._needs_wrench:
             wrench = predict_wrench(self.phi_gripper, *self.mf_motion(chain), q.new_zeros(3))
         return effort, wrench
+
+    def shape_torque(self, qd: torch.Tensor) -> torch.Tensor:
+        r"""The ``friction_shape`` term :math:`\sum_k c_{jk} \tanh(\dot q_j / v_k)`,
+        ``(B, n)`` [N m] of ``qd: (B, n)``."""
+        return (torch.tanh(qd.unsqueeze(-1) / self.friction_shape_velocity)
+                * self.friction_shape).sum(-1)
 
     def _load_from_state_dict(self, state_dict: dict[str, torch.Tensor], prefix: str,
                               *args: object, **kwargs: object) -> None:
         # a prior saved before the offset and load friction existed had neither: zeros
         for name in ("effort_offset", "load_friction"):
             state_dict.setdefault(prefix + name, torch.zeros(_N_JOINTS, dtype=torch.float64))
+        # nor the friction's shape (its scales: this version's)
+        state_dict.setdefault(prefix + "friction_shape", torch.zeros_like(self.friction_shape))
+        state_dict.setdefault(prefix + "friction_shape_velocity",
+                              self.friction_shape_velocity.clone())
         # one v_c for all joints before it was chosen per joint: every joint's
         vc = state_dict.get(prefix + "coulomb_velocity")
         if vc is not None and vc.dim() == 0:
@@ -399,17 +441,28 @@ class RigidBodyPrior(ChainDynamics):
                            ycols: torch.Tensor, joints: list[int], terms: tuple[str, ...]
                            ) -> dict[str, object]:
         """The effort part of :meth:`calibrate`: sets the buffers, returns the link fit and
-        the training residual (``ycols: (N, len(joints))``)."""
+        the training residual (``ycols: (N, len(joints))``).
+
+        Two stages: each joint's v_c is chosen with one tanh for its Coulomb friction (the
+        candidates' fits); with ``friction_shape`` all the terms are then fitted again at
+        those v_c with the shape's other scales beside it (so that a friction that is one
+        tanh comes back as one, its shape coefficients zero)."""
         n = self.n_joints
         L = (self.link_regressor(q, qd, qdd) if "links" in terms and len(joints) == n
              else None)  # (N, n, 10 n)
         phi0 = self.phi_links.clone()
         names = [name for term in terms for name in _TERM_BUFFERS.get(term, ())]
         keep: list[int] | None = None
-        # per candidate: the solution, each joint's residual rms and the corrected links
-        fits: list[tuple[float, torch.Tensor, torch.Tensor, torch.Tensor]] = []
-        for vc in COULOMB_VELOCITY_CANDIDATES:
-            shape = torch.tanh(qd / vc)
+        k = len(joints)
+        if "friction_shape" in terms:
+            self.friction_shape.zero_()  # fitted again below, beside the other terms
+        y_rms = ycols.square().mean(0).sqrt()
+
+        def fit(shape: torch.Tensor, extra: list[torch.Tensor]
+                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+            """The solution, each joint's residual rms and the corrected links, for the
+            Coulomb shape ``shape: (N, n)`` and ``extra`` columns ``(N, n)`` each."""
+            nonlocal keep
             self.phi_links.copy_(phi0)
             passes = 2 if L is not None and "load_friction" in terms else 1
             for _ in range(passes):  # the load friction's |tau_rb| with the corrected links
@@ -418,11 +471,12 @@ class RigidBodyPrior(ChainDynamics):
                         "effort_offset": torch.ones_like(qd),
                         "load_friction": tau_rb.abs() * shape}
                 # the terms not fitted keep their values, on the measured side
-                fixed = tau_rb.clone()
+                fixed = tau_rb + self.shape_torque(qd)
                 for name, col in cols.items():
                     if name not in names:
                         fixed = fixed + getattr(self, name) * col
-                A = _joint_blocks([cols[nm][:, joints] for nm in names])  # (N, k, k p)
+                A = _joint_blocks([cols[nm][:, joints] for nm in names]
+                                  + [c[:, joints] for c in extra])  # (N, k, k p)
                 r = ycols - fixed[:, joints]
                 if L is not None:
                     # the full correction from the URDF's links, on the identifiable columns
@@ -430,14 +484,18 @@ class RigidBodyPrior(ChainDynamics):
                     if keep is None:
                         keep = _identifiable(A, L, LINK_PIVOT_TOL)
                     A = torch.cat((A, L[..., keep]), -1)
-                sol, rms = _weighted_lstsq(A, r)
+                sol, rms = _weighted_lstsq(A, r, _friction_prior(
+                    A.shape[-1], k, names, len(extra), self.friction[joints],
+                    self.damping[joints], y_rms))
                 if L is not None:
                     assert keep is not None
                     delta = torch.zeros(10 * n, dtype=torch.float64)
                     delta[keep] = sol[A.shape[-1] - len(keep):].nan_to_num(0.0)
                     self.phi_links.copy_(phi0 + delta.reshape(n, 10))
-            fits.append((vc, sol, rms, self.phi_links.clone()))
-        k = len(joints)
+            return sol, rms, self.phi_links.clone()
+
+        # per candidate: the solution, each joint's residual rms and the corrected links
+        fits = [(vc, *fit(torch.tanh(qd / vc), [])) for vc in COULOMB_VELOCITY_CANDIDATES]
         if L is None:
             # joints apart (each joint's columns are its own): each its best v_c, the one
             # whose fit leaves that joint the smallest residual (MuJoCo's soft friction and a
@@ -454,17 +512,31 @@ class RigidBodyPrior(ChainDynamics):
             best = min(fits, key=lambda f: float(f[2].log().sum()))
             _, sol, _, phi = best
             vcs = [best[0]] * k
-        self.phi_links.copy_(phi)
         c_f = names.index("friction") if "friction" in names else None
+        vc_rows = self.coulomb_velocity.clone()
         for i, j in enumerate(joints):
             if c_f is not None and not bool(torch.isfinite(sol[c_f * k + i])):
                 continue  # the joint's Coulomb shape is not in the rows: its v_c is kept
-            self.coulomb_velocity[j] = vcs[i]
+            vc_rows[j] = vcs[i]
+        shape_sol = None
+        if "friction_shape" in terms:
+            # the shape's scales beside each joint's own v_c (that column is its f_c)
+            vk = self.friction_shape_velocity
+            mine = torch.isclose(vk[None, :], vc_rows[:, None], rtol=1e-9, atol=0.0)  # (n, K)
+            extra = [torch.where(mine[:, c], 0.0, torch.tanh(qd / vk[c]))
+                     for c in range(len(vk))]
+            sol, _, phi = fit(coulomb_term(qd, vc_rows), extra)
+            shape_sol = sol[len(names) * k:(len(names) + len(vk)) * k].reshape(len(vk), k)
+        self.phi_links.copy_(phi)
+        self.coulomb_velocity.copy_(vc_rows)
         for c, name in enumerate(names):
             buf = getattr(self, name)
             for i, j in enumerate(joints):
                 if bool(torch.isfinite(sol[c * k + i])):  # NaN: not in the rows, kept
                     buf[j] = sol[c * k + i]
+        if shape_sol is not None:
+            for i, j in enumerate(joints):  # NaN: that scale is the joint's v_c, or not moved
+                self.friction_shape[j] = shape_sol[:, i].nan_to_num(0.0)
         out: dict[str, object] = {}
         if L is not None and keep is not None:
             dphi = (phi - phi0).reshape(-1)
@@ -474,7 +546,7 @@ class RigidBodyPrior(ChainDynamics):
         model = (tau_rb + self.rotor_inertia * qdd + self.damping * qd
                  + (self.friction + self.load_friction * tau_rb.abs())
                  * coulomb_term(qd, self.coulomb_velocity)
-                 + self.effort_offset)
+                 + self.effort_offset + self.shape_torque(qd))
         out["residual_rms"] = (ycols - model[:, joints]).square().mean(0).sqrt().tolist()
         return out
 
@@ -501,6 +573,29 @@ _TERM_BUFFERS: Final[dict[str, tuple[str, ...]]] = {
     "friction": ("friction", "damping"), "rotor_inertia": ("rotor_inertia",),
     "offset": ("effort_offset",), "load_friction": ("load_friction",),
 }
+
+
+def _friction_prior(p: int, k: int, names: list[str], n_shape: int, friction: torch.Tensor,
+                    damping: torch.Tensor, y_rms: torch.Tensor
+                    ) -> tuple[torch.Tensor, torch.Tensor]:
+    """The weak prior of :func:`_weighted_lstsq` on the friction columns of a calibration's
+    design (``p`` columns, ``k`` joints, the terms ``names`` then ``n_shape`` shape scales):
+    f_c and f_v about their values before, the shape's coefficients about 0, each with the
+    std of that joint's measured effort (``y_rms``; f_v's per rad/s: no friction of a joint
+    is larger than its whole effort, scale-free, a wrist's N m and a shoulder's alike);
+    other columns free."""
+    mean = torch.zeros(p, dtype=torch.float64)
+    std = torch.full((p,), float("inf"), dtype=torch.float64)
+    s = y_rms.clamp_min(1e-6)
+    for name, before in (("friction", friction), ("damping", damping)):
+        if name in names:
+            c = names.index(name)
+            mean[c * k:(c + 1) * k] = before
+            std[c * k:(c + 1) * k] = s
+    start = len(names) * k
+    for c in range(n_shape):
+        std[start + c * k:start + (c + 1) * k] = s
+    return mean, std
 
 
 def _joint_blocks(columns: list[torch.Tensor]) -> torch.Tensor:
@@ -537,7 +632,9 @@ def _identifiable(A: torch.Tensor, L: torch.Tensor, tol: float) -> list[int]:
     return sorted(int(live[i]) for i in piv[:rank])
 
 
-def _weighted_lstsq(A: torch.Tensor, r: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def _weighted_lstsq(A: torch.Tensor, r: torch.Tensor,
+                    prior: tuple[torch.Tensor, torch.Tensor] | None = None
+                    ) -> tuple[torch.Tensor, torch.Tensor]:
     """Least squares of ``r: (N, k)`` on ``A: (N, k, p)``, each joint's rows weighted by its
     residual's rms (two passes: the joints' efforts differ by 100x on a UR); columns scaled
     to unit norm, SVD with a relative cut-off. Returns the solution ``(p,)`` and each
@@ -548,16 +645,32 @@ def _weighted_lstsq(A: torch.Tensor, r: torch.Tensor) -> tuple[torch.Tensor, tor
     the rows say nothing of its term, e.g. the velocity terms of a joint that never moved
     (its qd from q exactly 0). Its solution is NaN (the caller keeps the value it had);
     scaling it to unit norm would have turned the solver's rounding into a coefficient of
-    1e287."""
+    1e287.
+
+    ``prior``: ``(mean, std)`` per column (``std`` inf: none), one pseudo-row
+    :math:`(x_c - m_c) / s_c` each beside the weighted rows (whose squares sum to about
+    N k): a weak ridge that only bites where the rows cannot tell columns apart (a joint
+    that hardly moves has every ``tanh(qd / v)`` in its linear range, collinear with qd:
+    without it a perturbed unit's wrist came out with cancelling coefficients of 1e7)."""
     w = torch.ones(r.shape[1], dtype=r.dtype)
     norms = A.reshape(-1, A.shape[-1]).norm(dim=0)
     live = norms > ZERO_COLUMN_RTOL * norms.max().clamp_min(1e-300)
     sol = torch.full((A.shape[-1],), float("nan"), dtype=A.dtype)
     Al = A[..., live]
+    rows_p: torch.Tensor | None = None
+    if prior is not None:
+        mean, std = prior[0][live], prior[1][live]
+        pen = torch.isfinite(std)
+        rows_p = torch.zeros(int(pen.sum()), int(live.sum()), dtype=A.dtype)
+        rows_p[torch.arange(len(rows_p)), torch.nonzero(pen)[:, 0]] = 1.0 / std[pen]
+        target_p = (mean[pen] / std[pen]).reshape(-1, 1)
     for _ in range(2):
         Aw = (Al * w[None, :, None]).reshape(-1, Al.shape[-1])
+        rw = (r * w).reshape(-1, 1)
+        if rows_p is not None:
+            Aw, rw = torch.cat((Aw, rows_p)), torch.cat((rw, target_p))
         scale = Aw.norm(dim=0).clamp_min(1e-300)
-        sol[live] = torch.linalg.lstsq(Aw / scale, (r * w).reshape(-1, 1), rcond=1e-10,
+        sol[live] = torch.linalg.lstsq(Aw / scale, rw, rcond=1e-10,
                                        driver="gelsd").solution[:, 0] / scale
         res = r - Al @ sol[live]
         rms = res.square().mean(0).sqrt()

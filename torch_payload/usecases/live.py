@@ -391,7 +391,8 @@ class FastPrior:
     prior's own, calibrated, chain numbers): per row ``x: (B, D)`` -> ``(B, T)`` float64,
 
     .. math:: m_\tau = \tau_{rb} + I_{rotor} \ddot q + f_v \dot q
-              + (f_c + \mu |\tau_{rb}|)\, s(\dot q) + o, \qquad
+              + (f_c + \mu |\tau_{rb}|)\, s(\dot q) + o
+              + \textstyle\sum_k c_k \tanh(\dot q / v_k), \qquad
               m_w = Y(\omega, \alpha, a - g)\, \phi_{gripper}
 
     (:meth:`RigidBodyPrior.physics <torch_payload.models.prior.RigidBodyPrior.physics>`;
@@ -415,6 +416,7 @@ class FastPrior:
         self.rotor, self.damping = arr("rotor_inertia"), arr("damping")
         self.friction, self.mu, self.offset = (arr("friction"), arr("load_friction"),
                                                arr("effort_offset"))
+        self.shape, self.shape_vc = arr("friction_shape"), arr("friction_shape_velocity")
         vc = arr("coulomb_velocity")  # per joint; 0: sign
         self._smooth = vc > 0
         self._vc = np.where(self._smooth, vc, 1.0)
@@ -432,7 +434,8 @@ class FastPrior:
         tau_rb = out[:, :n]
         shape = np.where(self._smooth, np.tanh(qd / self._vc), np.sign(qd))
         effort = (tau_rb + self.rotor * qdd + self.damping * qd
-                  + (self.friction + self.mu * np.abs(tau_rb)) * shape + self.offset)
+                  + (self.friction + self.mu * np.abs(tau_rb)) * shape + self.offset
+                  + (np.tanh(qd[..., None] / self.shape_vc) * self.shape).sum(-1))
         wrench = out[:, n:].reshape(-1, 6, 10) @ self.phi_gripper
         return np.concatenate((effort, wrench), 1)[:, self.target]
 

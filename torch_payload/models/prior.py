@@ -135,20 +135,20 @@ CALIBRATION_TERMS: Final = ("friction", "rotor_inertia", "offset", "load_frictio
 #: for training, 3 other runs to test) the link corrections left the calibrated physics'
 #: held-out RMSE the same to +-0.1 N m per joint (34 combinations fitted) and took 3x the
 #: time; the load friction took J2 from 4.5 to 3.9 N m and J3 from 2.2 to 1.9.
-#: ``friction_shape``, measured with ``benchmarks/live.py`` (nominal UR5, realistic noise, qd from
-#: q; the calibrated physics on the noise-free twin of 20 new trajectories) and
-#: ``benchmarks/real_ur10e_gp.py``: see :data:`FRICTION_SHAPE_VELOCITIES`.
+#: ``friction_shape``: see :data:`FRICTION_SHAPE_VELOCITIES`.
 DEFAULT_CALIBRATION_TERMS: Final = ("friction", "rotor_inertia", "offset", "load_friction",
                                     "friction_shape")
 
 #: The velocity scales v_k [rad/s] of the ``friction_shape`` term, c_k tanh(qd / v_k) per
-#: joint (the joint's own v_c left out: its Coulomb f_c is that column). 92 % of the
-#: calibrated physics' squared error on new trajectories of the nominal UR5 (MuJoCo's soft
-#: frictionloss) was in rows below 0.01 rad/s, where one tanh is not the shape of the
-#: friction; the extra scales fitted on the training rows took J2 / J3 there from 0.47 /
-#: 0.49 to 0.21 / 0.23 N m (one-off, 2026-12-18), and the real UR10e's held-out runs
-#: from 4.53 / 0.96 to 4.42 / 0.90 N m on J2 / J5 (every joint lower). The candidates of
-#: v_c and two slower scales, where a gear's viscous-like Stribeck region lies.
+#: joint (the joint's own v_c left out: its Coulomb f_c is that column): the candidates of
+#: v_c and two slower scales, where a gear's Stribeck region lies. On the nominal UR5 of
+#: ``benchmarks/live.py`` (realistic noise, qd from q) 92 % / 78 % of the GP's squared error
+#: on J2 / J3 of new trajectories was in rows below 0.01 rad/s, where MuJoCo's
+#: soft frictionloss is not one tanh; with the shape the calibrated physics alone (5,000
+#: training rows, the noise-free twin of the 20 new trajectories; one-off, 2026-12-18) went
+#: from 0.47 / 0.49 to 0.19 / 0.21 N m on J2 / J3. On the real UR10e's held-out runs
+#: (``benchmarks/real_ur10e_gp.py``) from 3.75 / 4.53 / 0.96 to 3.28 / 4.39 / 0.89 N m on
+#: J1 / J2 / J5, every joint lower.
 FRICTION_SHAPE_VELOCITIES: Final = (3e-4, 1e-3, 3e-3, 1e-2, 3e-2, 1e-1, 3e-1)
 
 #: Relative pivot below which a link combination is not fitted (the column-scaled,
@@ -342,13 +342,19 @@ class RigidBodyPrior(ChainDynamics):
           (``links`` only when all six are), of
 
           .. math:: y_j - \tau_{rb,j} = f_{c,j} t_j + f_{v,j} \dot q_j + I_{r,j} \ddot q_j
-                    + o_j + \mu_j |\tau_{rb,j}| t_j + L_j \delta,
+                    + o_j + \mu_j |\tau_{rb,j}| t_j + L_j \delta
+                    + \textstyle\sum_k c_{jk} \tanh(\dot q_j / v_k),
                     \quad t_j = \tanh(\dot q_j / v_{c,j})
 
           with each joint's :math:`v_{c,j}` the candidate of
           :data:`COULOMB_VELOCITY_CANDIDATES` that leaves that joint the smallest residual
           (with ``links``, which couple the joints, one for all: the smallest product of
-          the joints' residual rms). Measured on the realistic-noise nominal UR5 of
+          the joints' residual rms), chosen with one tanh (the shape's sum left out);
+          with ``friction_shape`` everything is then fitted again at those v_c with the
+          shape's scales :data:`FRICTION_SHAPE_VELOCITIES` other than v_{c,j}. The friction
+          columns (f_c, f_v, c_jk) carry a weak prior (their values before, or 0, each with
+          the std of the joint's measured effort): only where the rows cannot tell them
+          apart does it decide. Measured on the realistic-noise nominal UR5 of
           ``benchmarks/live.py`` (the calibrated physics alone on new trajectories, J1-3):
           2.24 / 1.87 / 1.11 N m against 2.78 / 2.41 / 1.76 with one v_c for all, which
           the joint weights had made a tie broken by rounding. Each joint's
@@ -375,7 +381,8 @@ class RigidBodyPrior(ChainDynamics):
 
         Returns:
             what changed (also kept in :attr:`calibration`): per joint ``friction``,
-            ``damping``, ``rotor_inertia``, ``effort_offset``, ``load_friction``, the chosen
+            ``damping``, ``rotor_inertia``, ``effort_offset``, ``load_friction``,
+            ``friction_shape`` (per joint, the c_k of ``friction_shape_velocity``), the chosen
             ``coulomb_velocity`` (``before`` and ``after``), ``terms``, the fitted
             ``link_parameters`` (``link.<phi name>`` of :attr:`link_names`) with their
             ``link_delta``, the training ``residual_rms`` per joint, and the
@@ -404,7 +411,8 @@ class RigidBodyPrior(ChainDynamics):
         joints = [j for j, c in enumerate(EFFORT_COLUMNS) if c in targets]
         chain = self.chain_state(q, qd, qdd)
         if joints:
-            names = ("friction", "damping", "rotor_inertia", "effort_offset", "load_friction")
+            names = ("friction", "damping", "rotor_inertia", "effort_offset", "load_friction",
+                     "friction_shape")
             before = {k: getattr(self, k).tolist() for k in names}
             before["coulomb_velocity"] = self.coulomb_velocity.tolist()
             ycols = torch.stack([y[:, targets.index(EFFORT_COLUMNS[j])] for j in joints], -1)

@@ -28,8 +28,9 @@
 # 100 Hz). The payload-free runs only: the pair's unloaded run is the robot-alone twin of the
 # loaded one, which benchmarks/real_ur10e_gp.py keeps out of training to isolate the payload
 # through the model. rigid_body_calibrated fits each joint's friction (viscous, Coulomb
-# smoothed, and Coulomb growing with the carried torque), rotor inertia and offset to the
-# training rows before the GP learns the rest (torch_payload/models/prior.py).
+# smoothed, its shape through zero speed at six more speed scales, and Coulomb growing with
+# the carried torque), rotor inertia and offset to the training rows before the GP learns
+# the rest (torch_payload/models/prior.py).
 seed_everything: 0
 trainer:
   accelerator: cpu

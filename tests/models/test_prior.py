@@ -323,9 +323,9 @@ def test_calibrate_recovers_a_units_friction_rotor_inertia_and_gripper() -> None
     assert prior.calibration is out
 
 
-def _shaped_unit(fs: object) -> tuple[RigidBodyPrior, torch.Tensor]:
-    """A unit whose Coulomb friction is not one tanh: the default v_c's f_c plus a dip and a
-    slower rise (a Stribeck-like shape), different per joint; returns it and its shape."""
+def _shaped_unit(fs: object) -> RigidBodyPrior:
+    """A unit whose Coulomb friction is not one tanh: the default v_c's f_c (x1.3) plus a
+    random N(0, 1) N m coefficient at every other scale of the shape, per joint."""
     unit = RigidBodyPrior(fs, URDF)  # type: ignore[arg-type]
     vk = unit.friction_shape_velocity.tolist()
     shape = torch.zeros_like(unit.friction_shape)
@@ -337,7 +337,7 @@ def _shaped_unit(fs: object) -> tuple[RigidBodyPrior, torch.Tensor]:
     with torch.no_grad():
         unit.friction.mul_(1.3)
         unit.friction_shape.copy_(shape)
-    return unit, shape
+    return unit
 
 
 def _per_scale(p: RigidBodyPrior) -> torch.Tensor:
@@ -352,7 +352,7 @@ def test_calibrate_recovers_a_friction_shape_that_is_not_one_tanh() -> None:
     v_c. The default calibration finds them and f_c back; without the shape term (one tanh,
     as before) the same rows leave a residual and a worse prediction on new states."""
     fs = resolve_features("effort")
-    unit, _ = _shaped_unit(fs)
+    unit = _shaped_unit(fs)
     x = _states((4000,), seed=12)
     x[:2000, 6:12] *= 1e-2  # slow rows, where the shape shows
     x[:1000, 6:12] *= 1e-2
@@ -382,7 +382,7 @@ def test_a_joint_that_hardly_moves_gets_no_cancelling_shape_coefficients() -> No
     size of its torques; without it they came out at 1e7, cancelling (live.py's perturbed
     unit)."""
     fs = resolve_features("effort")
-    unit, _ = _shaped_unit(fs)
+    unit = _shaped_unit(fs)
     x = _states((3000,), seed=14)
     x[:1500, 6:12] *= 1e-2
     x[:, 10] *= 1e-6

@@ -300,14 +300,19 @@ class RigidBodyPrior(ChainDynamics):
         chain = self.chain_state(q, qd, qdd)
         effort = wrench = None
         if self._needs_effort:
-            tau_rb = self.chain_torques(chain)
-            shape = coulomb_term(qd, self.coulomb_velocity)
-            effort = (tau_rb + self.rotor_inertia * qdd + self.damping * qd
-                      + (self.friction + self.load_friction * tau_rb.abs()) * shape
-                      + self.effort_offset + self.shape_torque(qd))
+            effort = self._efforts(chain, qd, qdd)
         if self._needs_wrench:
             wrench = predict_wrench(self.phi_gripper, *self.mf_motion(chain), q.new_zeros(3))
         return effort, wrench
+
+    def _efforts(self, chain: ChainState, qd: torch.Tensor, qdd: torch.Tensor
+                 ) -> torch.Tensor:
+        """The motor torques ``(B, n)`` of the module doc's effort model at ``chain``."""
+        tau_rb = self.chain_torques(chain)
+        return (tau_rb + self.rotor_inertia * qdd + self.damping * qd
+                + (self.friction + self.load_friction * tau_rb.abs())
+                * coulomb_term(qd, self.coulomb_velocity)
+                + self.effort_offset + self.shape_torque(qd))
 
     def shape_torque(self, qd: torch.Tensor) -> torch.Tensor:
         r"""The ``friction_shape`` term :math:`\sum_k c_{jk} \tanh(\dot q_j / v_k)`,
@@ -550,11 +555,7 @@ class RigidBodyPrior(ChainDynamics):
             dphi = (phi - phi0).reshape(-1)
             out["link_parameters"] = [self.link_names[i] for i in keep]
             out["link_delta"] = [float(dphi[i]) for i in keep]
-        tau_rb = self.chain_torques(chain)
-        model = (tau_rb + self.rotor_inertia * qdd + self.damping * qd
-                 + (self.friction + self.load_friction * tau_rb.abs())
-                 * coulomb_term(qd, self.coulomb_velocity)
-                 + self.effort_offset + self.shape_torque(qd))
+        model = self._efforts(chain, qd, qdd)
         out["residual_rms"] = (ycols - model[:, joints]).square().mean(0).sqrt().tolist()
         return out
 

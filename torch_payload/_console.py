@@ -7,7 +7,11 @@ which keeps the exit-status promise from there on). A Ctrl-C inside an extension
 own import does not always arrive as ``KeyboardInterrupt``: numpy's C import turns it into
 an ``ImportError`` ("PyCapsule_Import could not import module ...") with a traceback. So
 the import runs under a SIGINT handler that records the signal, and any failure of the
-import after one is a Ctrl-C too.
+import after one is a Ctrl-C too. A Ctrl-C that lands inside a callback that Python runs
+for the import (a weak reference's, as importlib's module locks have) cannot propagate:
+Python prints it as "Exception ignored in ..." with a traceback and goes on. While the
+handler is installed such a ``KeyboardInterrupt`` is not printed; the recorded signal ends
+the run with 130 once the import is done.
 """
 
 from __future__ import annotations
@@ -32,7 +36,16 @@ def run() -> None:
         interrupted.append(signum)
         raise KeyboardInterrupt
 
+    unraisable = sys.unraisablehook
+
+    def quiet_unraisable(info: Any) -> None:
+        # the Ctrl-C raised inside a callback (recorded: the run ends with 130 after the
+        # import); anything else is reported as Python would
+        if not (interrupted and isinstance(info.exc_value, KeyboardInterrupt)):
+            unraisable(info)
+
     try:
+        sys.unraisablehook = quiet_unraisable
         previous = signal.signal(signal.SIGINT, on_sigint)
         try:
             from torch_payload.cli.main import main
@@ -42,6 +55,7 @@ def run() -> None:
             raise
         finally:
             signal.signal(signal.SIGINT, previous)
+            sys.unraisablehook = unraisable
         if interrupted:  # a Ctrl-C that the import swallowed
             _quiet_exit()
         raise SystemExit(main())

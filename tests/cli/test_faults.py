@@ -400,6 +400,35 @@ def test_ctrl_c_right_after_the_entry_point_installs_its_handler() -> None:
     assert "Traceback" not in err, err
 
 
+def test_ctrl_c_inside_a_callback_of_the_import() -> None:
+    """The Ctrl-C lands inside a weak reference's callback that runs during the import (as
+    importlib's module locks have; a fresh clone's test run caught one there): Python cannot
+    raise it there and printed it as "Exception ignored in ..." with a traceback. Now a
+    quiet 130. The child makes it happen every time: a finder, asked for the command line's
+    module, drops an object whose callback sends SIGINT and runs bytecode."""
+    child = "\n".join([
+        "import os, signal, sys, weakref",
+        "class Obj: pass",
+        "class Finder:",
+        "    def find_spec(self, name, path=None, target=None):",
+        "        if name == 'torch_payload.cli.main':",
+        "            sys.meta_path.remove(self)",
+        "            def cb(_):",
+        "                os.kill(os.getpid(), signal.SIGINT)",
+        "                for _ in range(100000): pass",
+        "            o = Obj(); r = weakref.ref(o, cb); del o",
+        "        return None",
+        "sys.meta_path.insert(0, Finder())",
+        "from torch_payload._console import run",
+        "run()",
+    ])
+    proc = subprocess.run([sys.executable, "-c", child, "simulate", "--help"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 130, (proc.returncode, proc.stderr)
+    assert "Traceback" not in proc.stderr, proc.stderr
+    assert "Exception ignored" not in proc.stderr, proc.stderr
+
+
 @pytest.mark.parametrize("delay_s", [0.02 * i for i in range(11)])
 def test_ctrl_c_while_the_command_line_is_imported(delay_s: float) -> None:
     """Ctrl-C during start-up (the console script importing numpy and the command modules,

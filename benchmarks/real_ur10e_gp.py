@@ -160,6 +160,39 @@ def _scores(pred: Any, y: Any) -> dict[str, list[float]]:
     return {"rmse_Nm": rmse.tolist(), "r2": r2.tolist()}
 
 
+def ripple_scan(x_tr: Any, r_tr: Any, x_te: Any, r_te: Any, *, top: int = 3,
+                step: float = 0.5, highest: float = 1400.0) -> list[list[dict[str, float]]]:
+    """Torque ripple locked to a joint's angle: per joint, the spatial frequencies w
+    [1/rad] whose a sin(w q) + b cos(w q), fitted to the training runs' residual ``r_tr``,
+    best predicts the unseen runs' ``r_te`` (out-of-sample R^2 of the centred residual).
+    A scan of w in [2, ``highest``) at ``step`` (a peak is ~2 pi / (range of q) wide);
+    ``top`` peaks per joint, at least 5 / rad apart."""
+    import numpy as np
+
+    q_tr, q_te = np.asarray(x_tr[:, :6]), np.asarray(x_te[:, :6])
+    r_tr, r_te = np.asarray(r_tr), np.asarray(r_te)
+    out = []
+    for j in range(6):
+        a, b = r_tr[:, j] - r_tr[:, j].mean(), r_te[:, j] - r_te[:, j].mean()
+        e0 = float((b * b).mean())
+        found = []
+        for w in np.arange(2.0, highest, step):
+            A = np.stack((np.sin(w * q_tr[:, j]), np.cos(w * q_tr[:, j])), 1)
+            c = np.linalg.lstsq(A, a, rcond=None)[0]
+            At = np.stack((np.sin(w * q_te[:, j]), np.cos(w * q_te[:, j])), 1)
+            found.append((1.0 - float(((b - At @ c) ** 2).mean()) / e0, float(w),
+                          float(np.hypot(*c))))
+        found.sort(reverse=True)
+        peaks: list[dict[str, float]] = []
+        for r2, w, amp in found:
+            if all(abs(w - p["w_per_rad"]) >= 5.0 for p in peaks):
+                peaks.append({"w_per_rad": w, "r2_unseen": r2, "amplitude_Nm": amp})
+            if len(peaks) == top:
+                break
+        out.append(peaks)
+    return out
+
+
 class _PhysicsAlone:
     """The calibrated physics as an effort model for :func:`isolate_payload`: its mean, and
     each joint's squared rms on the config's validation run (a run neither trained on nor
@@ -273,6 +306,24 @@ def main(argv: list[str] | None = None) -> int:
             sc["within_2sigma_uncalibrated"] = own.tolist()
             sc["std_scale"] = model.gp.std_scale.tolist()
             rows[f"GP, prior {prior}"] = sc
+        # the torque ripple (a calibration term, not a default): the calibrated physics
+        # fitted on the training runs without and with it, side by side
+        from torch_payload.models.prior import DEFAULT_CALIBRATION_TERMS
+
+        x_tr, y_tr, _ = _xy(train_files)
+        ripple: dict[str, Any] = {}
+        for label, terms in (("default terms", DEFAULT_CALIBRATION_TERMS),
+                             ("default terms + ripple", (*DEFAULT_CALIBRATION_TERMS,
+                                                         "ripple"))):
+            p = RigidBodyPrior(fs, URDF, base_frame="base", sensor_frame="tool0")
+            c0 = time.process_time()
+            p.calibrate(x_tr, y_tr, terms=terms)
+            ripple[label] = {**_scores(p(x_te), y_te), "cpu_s": time.process_time() - c0}
+            if label == "default terms":
+                ripple["peaks"] = ripple_scan(x_tr, y_tr - p(x_tr), x_te, y_te - p(x_te))
+            else:
+                ripple["amplitude_Nm"] = p.ripple.norm(dim=-1).tolist()
+                ripple["frequency_per_rad"] = p.ripple_frequency.tolist()
         x_va, y_va, _ = _xy(val_files)
         physics = _PhysicsAlone(cal.gp.prior, x_va, y_va)
         iso = {}
@@ -292,7 +343,7 @@ def main(argv: list[str] | None = None) -> int:
         "test_rows": len(x_te), "train_rows": int(models["none"].num_data),
         "fit_s": fit_s, "import_s": import_s, "load_avg_at_fit": load,
         "max_epochs": args.max_epochs, "checkpoint_judged": chosen, "scores": rows,
-        "isolation": iso, "replay": rep,
+        "isolation": iso, "replay": rep, "ripple": ripple,
         "calibration": cal.gp.prior.calibration,
     }
     print(table(result))
@@ -391,6 +442,28 @@ def table(r: dict[str, Any]) -> str:
                  f"{pay['mass_std']:.3f} kg (truth {MASS_KG})")
     lines += ["", text + f". Load average at the fits {r['load_avg_at_fit'][0]:.1f} "
               "(2 shared cores)."]
+    rip = r.get("ripple")
+    if rip:
+        lines += ["", "Torque ripple locked to the joint angle (residual of the calibrated "
+                  "physics, fitted on the training runs, judged on the unseen ones): the "
+                  "three spatial frequencies w per joint whose a sin(w q) + b cos(w q) best "
+                  "predicts the unseen runs' residual, w [1/rad] (w / 101, the harmonic of "
+                  "the motor angle) R^2 on the unseen runs, amplitude N m:", "",
+                  "| joint | peaks |", "|---|---|"]
+        for j, peaks in enumerate(rip["peaks"]):
+            lines.append(f"| J{j + 1} | " + "; ".join(
+                f"{p['w_per_rad']:.1f} ({p['w_per_rad'] / 101:.2f}) R^2 {p['r2_unseen']:+.3f},"
+                f" {p['amplitude_Nm']:.2f}" for p in peaks) + " |")
+        lines += ["", "The calibrated physics alone with the `ripple` term (harmonics 1-12 of "
+                  "101 q) against without it, on the unseen runs, RMSE N m / R^2 (fitted on "
+                  "the training runs here, beside each other):", "",
+                  "| terms | " + " | ".join(f"J{j}" for j in range(1, 7)) + " | CPU s |",
+                  "|---|" + "---|" * 7]
+        for label in ("default terms", "default terms + ripple"):
+            sc = rip[label]
+            lines.append(f"| {label} | " + " | ".join(
+                f"{a:.2f} / {b:.3f}" for a, b in zip(sc["rmse_Nm"], sc["r2"], strict=True))
+                + f" | {sc['cpu_s']:.1f} |")
     return "\n".join(lines)
 
 

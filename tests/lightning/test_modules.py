@@ -179,3 +179,28 @@ def test_lr_schedule_refusals(tiny_path: Path, make_trainer: Callable[..., pl.Tr
     trainer = make_trainer(max_steps=-1, max_epochs=-1, limit_val_batches=0)
     with pytest.raises(ValueError, match=r"needs a finite run: set trainer\.max_steps"):
         trainer.fit(model, datamodule=dm)
+
+
+def test_calibration_terms_reach_the_prior_and_bad_ones_are_refused(
+    tiny_path: Path, make_trainer: Callable[..., pl.Trainer]
+) -> None:
+    """``calibration_terms`` is what the calibrated prior fits at the start of fit (its
+    record says so), a term it does not fit keeps the URDF's zero; an unknown term, a
+    string instead of a list and terms for a prior that fits nothing are refused."""
+    pl.seed_everything(0, verbose=False)
+    dm = PayloadDataModule(str(tiny_path), subsample=300, batch_size=100, val_fraction=0.2,
+                           test_fraction=0.2)
+    model = EffortGP(num_inducing=8, prior="rigid_body_calibrated", plot_trajectory=None,
+                     calibration_terms=["friction", "ripple"])
+    make_trainer(max_steps=1, limit_val_batches=0).fit(model, datamodule=dm)
+    prior = model.gp.prior
+    assert prior is not None and prior.calibration is not None
+    assert prior.calibration["terms"] == ["friction", "ripple"]
+    assert bool((prior.ripple != 0).any())
+    assert bool((prior.load_friction == 0).all()) and bool((prior.friction_shape == 0).all())
+    with pytest.raises(ValueError, match=r"calibration_terms: unknown \['rippel'\]"):
+        EffortGP(prior="rigid_body_calibrated", calibration_terms=["rippel"])
+    with pytest.raises(ValueError, match="expected a list of terms, got the string 'ripple'"):
+        EffortGP(prior="rigid_body_calibrated", calibration_terms="ripple")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="prior='rigid_body' fits nothing"):
+        EffortGP(prior="rigid_body", calibration_terms=["ripple"])

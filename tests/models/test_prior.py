@@ -583,3 +583,48 @@ def test_calibrate_refuses_unknown_terms() -> None:
     x = _states((50,))
     with pytest.raises(ValueError, match=r"terms: unknown \['gears'\]"):
         prior.calibrate(x, torch.zeros(50, 6, dtype=torch.float64), terms=("gears",))
+
+
+def test_calibrate_ripple_finds_the_simulated_units_torque_ripple(tmp_path: Path) -> None:
+    """Oracle: MuJoCo's perturbed unit with its torque ripple (``sim.plant``: a fraction of
+    the rated torque at the 6th harmonic of the motor angle, 101 q, acting on the joint and
+    not seen in the current, so the recorded effort carries minus it) and its friction;
+    its other effects left out. With ``ripple`` the calibration finds each shoulder and
+    elbow joint's amplitude and phase (the unit's metadata) and predicts an unseen
+    trajectory better; without it the ripple stays in the residual."""
+    from torch_payload.sim import GenerationConfig, RobotDescription, generate_dataset
+    from torch_payload.sim.plant import GEAR_RATIO, RIPPLE_HARMONIC
+
+    path = tmp_path / "unit.parquet"
+    generate_dataset(GenerationConfig(
+        dataset="cartesian_oc", trajectories=4, seed=11, plant="perturbed", plant_seed=5,
+        plant_without=("ft_drift", "motor_gain", "stribeck", "load_friction", "links",
+                       "gripper")), path, progress=False)
+    ds = read_dataset(path)
+    fs = resolve_features({"inputs": ["q", "qd", "qdd"], "targets": ["effort"]})
+    tid = ds.frame["trajectory_id"].to_numpy()
+    x = torch.from_numpy(ds.frame[list(fs.inputs)].to_numpy(dtype="float64", copy=True))
+    y = torch.from_numpy(ds.frame[list(fs.targets)].to_numpy(dtype="float64", copy=True))
+    train, test = torch.from_numpy(tid < 3), torch.from_numpy(tid == 3)
+    terms = ("friction", "rotor_inertia", "offset", "friction_shape")
+    plain, rippled = RigidBodyPrior(fs, URDF), RigidBodyPrior(fs, URDF)
+    plain.calibrate(x[train], y[train], terms=terms)
+    out = rippled.calibrate(x[train], y[train], terms=(*terms, "ripple"))
+    assert "ripple" in out["after"]  # type: ignore[operator]
+    with torch.no_grad():
+        err_plain = (plain(x[test]) - y[test]).pow(2).mean(0).sqrt()
+        err_ripple = (rippled(x[test]) - y[test]).pow(2).mean(0).sqrt()
+    unit = ds.metadata.extra["plant_true"]
+    rated = torch.tensor(RobotDescription.load(None).array("effort"), dtype=torch.float64)
+    amp = torch.tensor(unit["ripple_fraction"], dtype=torch.float64) * rated
+    phase = torch.tensor(unit["ripple_phase"], dtype=torch.float64)
+    # -A sin(w q + p) = a sin(w q) + b cos(w q) with a = -A cos p, b = -A sin p
+    want = torch.stack((-amp * phase.cos(), -amp * phase.sin()), -1)  # (n, 2)
+    h = rippled.ripple_frequency.tolist().index(RIPPLE_HARMONIC * GEAR_RATIO)
+    got = rippled.ripple[:, h]
+    for j in range(3):  # the big joints: 0.3-1.5 N m of ripple against their friction
+        assert float((got[j] - want[j]).norm()) < 0.15 * float(amp[j]), (j, got[j], want[j])
+        assert float(err_ripple[j]) < 0.8 * float(err_plain[j]), (j, err_ripple, err_plain)
+    # the other harmonics stay well below the true one
+    others = torch.cat((rippled.ripple[:3, :h], rippled.ripple[:3, h + 1:]), 1).norm(dim=-1)
+    assert bool((others < 0.2 * amp[:3, None]).all()), others

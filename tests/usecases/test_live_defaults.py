@@ -153,7 +153,8 @@ def test_row_gp_is_the_deployed_gp(models: dict[str, Any], rank: int | None) -> 
 
 def test_the_compiled_prior_equals_the_prior_module(models: dict[str, Any]) -> None:
     """FastPrior (FastChain's straight-line code of the calibrated chain) against
-    RigidBodyPrior.forward, one row and a batch; both float64 physics, so 1e-9."""
+    RigidBodyPrior.forward, one row and a batch; both float64 physics, so 1e-9 (the
+    ripple's angles reach ~8,000 rad: float64 sines are still good to ~1e-12 there)."""
     for path, cls in zip(models["rigid_body_calibrated"], (EffortGP, WrenchGP), strict=True):
         gp = cls.load_from_checkpoint(str(path)).gp
         assert gp.prior is not None
@@ -166,12 +167,15 @@ def test_the_compiled_prior_equals_the_prior_module(models: dict[str, Any]) -> N
             want = gp.prior(x).numpy()
         np.testing.assert_allclose(fast(x.numpy()), want, rtol=1e-9, atol=1e-9)
         np.testing.assert_allclose(fast(x[:1].numpy()), want[:1], rtol=1e-9, atol=1e-9)
-    # one v_c per joint, one of them 0 (sign)
+    # one v_c per joint, one of them 0 (sign); and a torque ripple (its term is
+    # evaluated only when a coefficient is non-zero)
     gp = EffortGP.load_from_checkpoint(str(models["rigid_body_calibrated"][0])).gp
     assert gp.prior is not None
     with torch.no_grad():
         gp.prior.coulomb_velocity.copy_(torch.tensor([0.0, 3e-4, 1e-3, 3e-3, 1e-2, 3e-2],
                                                      dtype=torch.float64))
+        gp.prior.ripple.copy_(torch.randn(gp.prior.ripple.shape, dtype=torch.float64,
+                                          generator=torch.Generator().manual_seed(3)))
         x = _sensors(models["root"], 50)[:, [SENSOR_COLUMNS.index(c)
                                              for c in gp.feature_set.inputs]]
         want = gp.prior(x).numpy()

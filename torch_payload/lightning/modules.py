@@ -245,6 +245,10 @@ class GPModule(pl.LightningModule):
             ``"constant"`` (the default) or ``"cosine"`` (down to zero at the run's last
             step; needs ``max_steps`` or ``max_epochs``). ``"adam"`` and ``"natural"``
             only (NGD's step stays ``ngd_lr``).
+        calibration_terms: for ``prior="rigid_body_calibrated"``: the terms its calibration
+            fits (e.g. ``[friction, rotor_inertia, offset, load_friction, friction_shape,
+            ripple]``); ``None``: the default
+            (:data:`~torch_payload.models.prior.DEFAULT_CALIBRATION_TERMS`).
     """
 
     #: Preset used when ``features`` is not given.
@@ -277,6 +281,7 @@ class GPModule(pl.LightningModule):
         hyper_batch_size: int = 1024,
         calibrate_std: bool = True,
         lr_schedule: str = "constant",
+        calibration_terms: list[str] | None = None,
     ) -> None:
         super().__init__()
         self.save_hyperparameters()
@@ -331,6 +336,7 @@ class GPModule(pl.LightningModule):
             fs, num_inducing, white_noise=white_noise, noise_floor=noise_floor,
             natural_gradient=variational == "natural", learn_inducing=learn_inducing,
             lengthscale_init=lengthscale_init, prior=prior,
+            calibration_terms=calibration_terms,
         )
         #: the small model of ``variational="conjugate"`` (its state is saved, so that a
         #: resumed run goes on from it); ``None`` otherwise.

@@ -46,6 +46,7 @@ predictor and an export too; ``calibrated=False`` gives the model's own.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from statistics import NormalDist
 from typing import Any, Final
@@ -63,7 +64,12 @@ from torch_payload.models.features import (
     input_std_floor,
     resolve_features,
 )
-from torch_payload.models.prior import RigidBodyPrior, check_prior_features
+from torch_payload.models.prior import (
+    CALIBRATION_TERMS,
+    DEFAULT_CALIBRATION_TERMS,
+    RigidBodyPrior,
+    check_prior_features,
+)
 from torch_payload.models.svgp import MultitaskSVGP
 
 __all__ = [
@@ -186,6 +192,27 @@ class StdCalibrationAccumulator:
         return self.state[:, _BINS + 4 if scaled else _BINS + 3].cpu() / rows
 
 
+def check_calibration_terms(terms: Sequence[str] | None, prior: str) -> tuple[str, ...]:
+    """``terms`` as a tuple (``None``: :data:`~torch_payload.models.prior.
+    DEFAULT_CALIBRATION_TERMS`), or a ValueError that names the bad one.
+
+    Only ``prior="rigid_body_calibrated"`` fits terms; any other prior refuses them."""
+    if terms is None:
+        return tuple(DEFAULT_CALIBRATION_TERMS)
+    if isinstance(terms, str):
+        raise ValueError(f"calibration_terms: expected a list of terms, got the string {terms!r}")
+    if prior != "rigid_body_calibrated":
+        raise ValueError(f"calibration_terms: given, but prior={prior!r} fits nothing; set"
+                         " prior='rigid_body_calibrated' or leave calibration_terms out")
+    out = tuple(str(t) for t in terms)
+    if unknown := [t for t in out if t not in CALIBRATION_TERMS]:
+        raise ValueError(f"calibration_terms: unknown {unknown}; expected some of"
+                         f" {list(CALIBRATION_TERMS)}")
+    if not out:
+        raise ValueError("calibration_terms: expected at least one term, got none")
+    return out
+
+
 class GPPredictor(nn.Module):
     """Standardize inputs, run the SVGP, map the outputs back to physical units.
 
@@ -204,6 +231,10 @@ class GPPredictor(nn.Module):
         urdf: for ``"rigid_body"``: the robot's URDF (path or XML text). ``None`` leaves
             the prior unbuilt until ``prior.build(urdf)`` or a ``load_state_dict`` (the
             prior's numbers are buffers: a saved model carries them).
+        calibration_terms: for ``"rigid_body_calibrated"``: the terms
+            :meth:`~torch_payload.models.prior.RigidBodyPrior.calibrate` fits (some of
+            :data:`~torch_payload.models.prior.CALIBRATION_TERMS`); ``None``: its default,
+            :data:`~torch_payload.models.prior.DEFAULT_CALIBRATION_TERMS`.
 
     Attributes:
         feature_set: the columns; ``x[..., i]`` is ``feature_set.inputs[i]``.
@@ -225,11 +256,13 @@ class GPPredictor(nn.Module):
         lengthscale_init: float | None = None,
         prior: str = "none",
         urdf: str | Path | bytes | None = None,
+        calibration_terms: Sequence[str] | None = None,
     ) -> None:
         super().__init__()
         self.feature_set = resolve_features(features)
         fs = self.feature_set
         check_prior_features(fs, prior)
+        self.calibration_terms = check_calibration_terms(calibration_terms, prior)
         if prior == "none" and urdf is not None:
             raise ValueError(
                 "urdf: given, but prior='none' does not use it; set prior='rigid_body'"
@@ -307,7 +340,7 @@ class GPPredictor(nn.Module):
         if self.prior is not None:
             self.prior._check_built()
         if self.prior is not None and self.prior_name == "rigid_body_calibrated":
-            self.prior.calibrate(x, y)
+            self.prior.calibrate(x, y, terms=self.calibration_terms)
         self.x_scaler.fit(x)
         self.y_scaler.fit(self.residual(x, y))
         self.svgp.init_inducing_points(self.x_scaler.transform(x.to(self.x_scaler.mean)), seed=seed)

@@ -54,10 +54,13 @@ gripper's inertial parameters (wrench targets). The effort model is then
           + I_{rotor} \ddot q + f_v \dot q
           + (f_c + \mu\, |\tau_{rb}|) \tanh(\dot q / v_c) + o
           + \sum_k c_k \tanh(\dot q / v_k)
+          + \sum_h a_h \sin(h G q) + b_h \cos(h G q)
 
-(the last sum, ``friction_shape``, is the Coulomb friction's shape through zero speed at
+(the first sum, ``friction_shape``, is the Coulomb friction's shape through zero speed at
 the scales :data:`FRICTION_SHAPE_VELOCITIES` other than the joint's v_c: MuJoCo's soft
-frictionloss and a real gear are not one tanh).
+frictionloss and a real gear are not one tanh; the second, ``ripple``, is a torque ripple
+locked to the motor angle G q, G the gear ratio :data:`RIPPLE_GEAR_RATIO`, at the
+harmonics :data:`RIPPLE_HARMONICS`).
 
 A GP on the residual of a wrong friction model has to learn a sharp function of each qd
 from a few thousand rows and does that badly on new trajectories; a few numbers per joint
@@ -128,8 +131,12 @@ _N_JOINTS: Final = len(Q_COLUMNS)
 #: :math:`c_k \tanh(\dot q / v_k)` at the fixed scales :data:`FRICTION_SHAPE_VELOCITIES`
 #: besides the joint's own v_c: MuJoCo's soft frictionloss, a real gear's Stribeck dip and
 #: pre-sliding are not one tanh).
+#: ``ripple`` (torque ripple locked to the motor angle, :math:`a_{jh} \sin(h G q_j) +
+#: b_{jh} \cos(h G q_j)` at the harmonics :data:`RIPPLE_HARMONICS` of the gear ratio
+#: :data:`RIPPLE_GEAR_RATIO`: a motor's cogging and a harmonic drive's kinematic error, a
+#: function of q that no smooth model of the state reaches).
 CALIBRATION_TERMS: Final = ("friction", "rotor_inertia", "offset", "load_friction", "links",
-                            "friction_shape")
+                            "friction_shape", "ripple")
 #: What ``prior="rigid_body_calibrated"`` fits (:meth:`RigidBodyPrior.calibrate`'s
 #: default): all but ``links``. On the real UR10e (``benchmarks/real_ur10e_gp.py``, 6 runs
 #: for training, 3 other runs to test) the link corrections left the calibrated physics'
@@ -150,6 +157,17 @@ DEFAULT_CALIBRATION_TERMS: Final = ("friction", "rotor_inertia", "offset", "load
 #: (``benchmarks/real_ur10e_gp.py``) from 3.75 / 4.53 / 0.96 to 3.28 / 4.39 / 0.89 N m on
 #: J1 / J2 / J5, every joint lower.
 FRICTION_SHAPE_VELOCITIES: Final = (3e-4, 1e-3, 3e-3, 1e-2, 3e-2, 1e-1, 3e-1)
+
+#: The gear ratio whose harmonics the ``ripple`` term fits (joint angle times this is the
+#: motor angle): UR's harmonic drives, 101 on every joint of a UR5 and a UR10e (the
+#: simulator's ``sim.plant.GEAR_RATIO``, the URDF's rotor-inertia assumption). On the real
+#: UR10e's payload-free runs (``benchmarks/real_ur10e_gp.py``, residual of the calibrated
+#: physics, fitted on the training runs, judged on the others) the residual's q-locked
+#: peaks lie at 101, 202, 808, 1010 and 1212 rad^-1 (J3-J6).
+RIPPLE_GEAR_RATIO: Final = 101.0
+#: Harmonics h of the motor angle the ``ripple`` term fits (two columns each per joint):
+#: every one up to 12, which covers the real UR10e's peaks and the simulated unit's 6th.
+RIPPLE_HARMONICS: Final = tuple(range(1, 13))
 
 #: Relative pivot below which a link combination is not fitted (the column-scaled,
 #: projected link columns' pivoted QR): rounding is ~1e-12; 1e-6 also leaves combinations
@@ -209,6 +227,8 @@ class RigidBodyPrior(ChainDynamics):
     load_friction: torch.Tensor  # (n,) mu, Coulomb friction per N m carried (0: the URDF)
     friction_shape: torch.Tensor  # (n, K) [N m], c_k of tanh(qd / v_k) (0: the URDF)
     friction_shape_velocity: torch.Tensor  # (K,) [rad/s], the v_k
+    ripple: torch.Tensor  # (n, H, 2) [N m], (a, b) of sin / cos(w_h q) (0: the URDF)
+    ripple_frequency: torch.Tensor  # (H,) [1/rad], the w_h = h x gear ratio
 
     def __init__(
         self,
@@ -238,6 +258,10 @@ class RigidBodyPrior(ChainDynamics):
             _N_JOINTS, len(FRICTION_SHAPE_VELOCITIES), dtype=torch.float64))
         self.register_buffer("friction_shape_velocity", torch.tensor(
             FRICTION_SHAPE_VELOCITIES, dtype=torch.float64))
+        self.register_buffer("ripple", torch.zeros(
+            _N_JOINTS, len(RIPPLE_HARMONICS), 2, dtype=torch.float64))
+        self.register_buffer("ripple_frequency", RIPPLE_GEAR_RATIO * torch.tensor(
+            RIPPLE_HARMONICS, dtype=torch.float64))
         pos = {c: i for i, c in enumerate(feature_set.inputs)}
         for name, cols in (("q_index", Q_COLUMNS), ("qd_index", QD_COLUMNS),
                            ("qdd_index", QDD_COLUMNS)):
@@ -279,6 +303,7 @@ class RigidBodyPrior(ChainDynamics):
         self.effort_offset.zero_()
         self.load_friction.zero_()
         self.friction_shape.zero_()
+        self.ripple.zero_()
         self.calibration = None
         self.robot_hash = robot_hash(data)
         return self
@@ -300,25 +325,32 @@ class RigidBodyPrior(ChainDynamics):
         chain = self.chain_state(q, qd, qdd)
         effort = wrench = None
         if self._needs_effort:
-            effort = self._efforts(chain, qd, qdd)
+            effort = self._efforts(chain, q, qd, qdd)
         if self._needs_wrench:
             wrench = predict_wrench(self.phi_gripper, *self.mf_motion(chain), q.new_zeros(3))
         return effort, wrench
 
-    def _efforts(self, chain: ChainState, qd: torch.Tensor, qdd: torch.Tensor
-                 ) -> torch.Tensor:
+    def _efforts(self, chain: ChainState, q: torch.Tensor, qd: torch.Tensor,
+                 qdd: torch.Tensor) -> torch.Tensor:
         """The motor torques ``(B, n)`` of the module doc's effort model at ``chain``."""
         tau_rb = self.chain_torques(chain)
         return (tau_rb + self.rotor_inertia * qdd + self.damping * qd
                 + (self.friction + self.load_friction * tau_rb.abs())
                 * coulomb_term(qd, self.coulomb_velocity)
-                + self.effort_offset + self.shape_torque(qd))
+                + self.effort_offset + self.shape_torque(qd) + self.ripple_torque(q))
 
     def shape_torque(self, qd: torch.Tensor) -> torch.Tensor:
         r"""The ``friction_shape`` term :math:`\sum_k c_{jk} \tanh(\dot q_j / v_k)`,
         ``(B, n)`` [N m] of ``qd: (B, n)``."""
         return (torch.tanh(qd.unsqueeze(-1) / self.friction_shape_velocity)
                 * self.friction_shape).sum(-1)
+
+    def ripple_torque(self, q: torch.Tensor) -> torch.Tensor:
+        r"""The ``ripple`` term :math:`\sum_h a_{jh} \sin(w_h q_j) + b_{jh} \cos(w_h q_j)`,
+        ``(B, n)`` [N m] of ``q: (B, n)``."""
+        angle = q.unsqueeze(-1) * self.ripple_frequency
+        return (torch.sin(angle) * self.ripple[..., 0]
+                + torch.cos(angle) * self.ripple[..., 1]).sum(-1)
 
     def _load_from_state_dict(self, state_dict: dict[str, torch.Tensor], prefix: str,
                               *args: object, **kwargs: object) -> None:
@@ -329,6 +361,9 @@ class RigidBodyPrior(ChainDynamics):
         state_dict.setdefault(prefix + "friction_shape", torch.zeros_like(self.friction_shape))
         state_dict.setdefault(prefix + "friction_shape_velocity",
                               self.friction_shape_velocity.clone())
+        # nor the ripple (its frequencies: this version's)
+        state_dict.setdefault(prefix + "ripple", torch.zeros_like(self.ripple))
+        state_dict.setdefault(prefix + "ripple_frequency", self.ripple_frequency.clone())
         # one v_c for all joints before it was chosen per joint: every joint's
         vc = state_dict.get(prefix + "coulomb_velocity")
         if vc is not None and vc.dim() == 0:
@@ -417,7 +452,7 @@ class RigidBodyPrior(ChainDynamics):
         chain = self.chain_state(q, qd, qdd)
         if joints:
             names = ("friction", "damping", "rotor_inertia", "effort_offset", "load_friction",
-                     "friction_shape")
+                     "friction_shape", "ripple")
             before = {k: getattr(self, k).tolist() for k in names}
             before["coulomb_velocity"] = self.coulomb_velocity.tolist()
             ycols = torch.stack([y[:, targets.index(EFFORT_COLUMNS[j])] for j in joints], -1)
@@ -457,9 +492,10 @@ class RigidBodyPrior(ChainDynamics):
         the training residual (``ycols: (N, len(joints))``).
 
         Two stages: each joint's v_c is chosen with one tanh for its Coulomb friction (the
-        candidates' fits); with ``friction_shape`` all the terms are then fitted again at
-        those v_c with the shape's other scales beside it (so that a friction that is one
-        tanh comes back as one, its shape coefficients zero)."""
+        candidates' fits, the ripple left out); with ``friction_shape`` or ``ripple`` all
+        the terms are then fitted again at those v_c with the shape's other scales and the
+        ripple's columns beside them (so that a friction that is one tanh comes back as
+        one, its shape coefficients zero)."""
         n = self.n_joints
         L = (self.link_regressor(q, qd, qdd) if "links" in terms and len(joints) == n
              else None)  # (N, n, 10 n)
@@ -469,6 +505,8 @@ class RigidBodyPrior(ChainDynamics):
         k = len(joints)
         if "friction_shape" in terms:
             self.friction_shape.zero_()  # fitted again below, beside the other terms
+        if "ripple" in terms:
+            self.ripple.zero_()
         y_rms = ycols.square().mean(0).sqrt()
 
         def fit(shape: torch.Tensor, extra: list[torch.Tensor]
@@ -484,7 +522,7 @@ class RigidBodyPrior(ChainDynamics):
                         "effort_offset": torch.ones_like(qd),
                         "load_friction": tau_rb.abs() * shape}
                 # the terms not fitted keep their values, on the measured side
-                fixed = tau_rb + self.shape_torque(qd)
+                fixed = tau_rb + self.shape_torque(qd) + self.ripple_torque(q)
                 for name, col in cols.items():
                     if name not in names:
                         fixed = fixed + getattr(self, name) * col
@@ -531,15 +569,27 @@ class RigidBodyPrior(ChainDynamics):
             if c_f is not None and not bool(torch.isfinite(sol[c_f * k + i])):
                 continue  # the joint's Coulomb shape is not in the rows: its v_c is kept
             vc_rows[j] = vcs[i]
-        shape_sol = None
-        if "friction_shape" in terms:
-            # the shape's scales beside each joint's own v_c (that column is its f_c)
+        shape_sol = ripple_sol = None
+        if "friction_shape" in terms or "ripple" in terms:
+            extra: list[torch.Tensor] = []
             vk = self.friction_shape_velocity
-            mine = torch.isclose(vk[None, :], vc_rows[:, None], rtol=1e-9, atol=0.0)  # (n, K)
-            extra = [torch.where(mine[:, c], 0.0, torch.tanh(qd / vk[c]))
-                     for c in range(len(vk))]
+            if "friction_shape" in terms:
+                # the shape's scales beside each joint's own v_c (that column is its f_c)
+                mine = torch.isclose(vk[None, :], vc_rows[:, None], rtol=1e-9, atol=0.0)
+                extra += [torch.where(mine[:, c], 0.0, torch.tanh(qd / vk[c]))
+                          for c in range(len(vk))]
+            n_shape = len(extra)
+            if "ripple" in terms:
+                angle = q.unsqueeze(-1) * self.ripple_frequency  # (N, n, H)
+                extra += [f(angle[..., h]) for h in range(angle.shape[-1])
+                          for f in (torch.sin, torch.cos)]
             sol, _, phi = fit(coulomb_term(qd, vc_rows), extra)
-            shape_sol = sol[len(names) * k:(len(names) + len(vk)) * k].reshape(len(vk), k)
+            start = len(names) * k
+            if n_shape:
+                shape_sol = sol[start:start + n_shape * k].reshape(n_shape, k)
+            if len(extra) > n_shape:
+                ripple_sol = sol[start + n_shape * k:start + len(extra) * k].reshape(
+                    -1, 2, k)  # (H, 2, k)
         self.phi_links.copy_(phi)
         self.coulomb_velocity.copy_(vc_rows)
         for c, name in enumerate(names):
@@ -550,12 +600,15 @@ class RigidBodyPrior(ChainDynamics):
         if shape_sol is not None:
             for i, j in enumerate(joints):  # NaN: that scale is the joint's v_c, or not moved
                 self.friction_shape[j] = shape_sol[:, i].nan_to_num(0.0)
+        if ripple_sol is not None:
+            for i, j in enumerate(joints):  # NaN: the joint did not move
+                self.ripple[j] = ripple_sol[..., i].nan_to_num(0.0)
         out: dict[str, object] = {}
         if L is not None and keep is not None:
             dphi = (phi - phi0).reshape(-1)
             out["link_parameters"] = [self.link_names[i] for i in keep]
             out["link_delta"] = [float(dphi[i]) for i in keep]
-        model = self._efforts(chain, qd, qdd)
+        model = self._efforts(chain, q, qd, qdd)
         out["residual_rms"] = (ycols - model[:, joints]).square().mean(0).sqrt().tolist()
         return out
 

@@ -417,6 +417,8 @@ class FastPrior:
         self.friction, self.mu, self.offset = (arr("friction"), arr("load_friction"),
                                                arr("effort_offset"))
         self.shape, self.shape_vc = arr("friction_shape"), arr("friction_shape_velocity")
+        self.ripple, self.ripple_w = arr("ripple"), arr("ripple_frequency")
+        self._has_ripple = bool(np.any(self.ripple))
         vc = arr("coulomb_velocity")  # per joint; 0: sign
         self._smooth = vc > 0
         self._vc = np.where(self._smooth, vc, 1.0)
@@ -436,6 +438,10 @@ class FastPrior:
         effort = (tau_rb + self.rotor * qdd + self.damping * qd
                   + (self.friction + self.mu * np.abs(tau_rb)) * shape + self.offset
                   + (np.tanh(qd[..., None] / self.shape_vc) * self.shape).sum(-1))
+        if self._has_ripple:  # sum_h a sin(w_h q) + b cos(w_h q)
+            angle = q[..., None] * self.ripple_w
+            effort = effort + (np.sin(angle) * self.ripple[..., 0]
+                               + np.cos(angle) * self.ripple[..., 1]).sum(-1)
         wrench = out[:, n:].reshape(-1, 6, 10) @ self.phi_gripper
         return np.concatenate((effort, wrench), 1)[:, self.target]
 

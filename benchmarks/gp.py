@@ -3,6 +3,7 @@
     nice .venv/bin/python benchmarks/gp.py [--rows 7000] [--steps 1500] [--gpy-iters 1000]
         [--gpy-independent-iters 200] [--skip-gpy] [--skip-latency | --latency-only]
         [--lr 0.1] [--lr-schedule constant|cosine] [--batch-size 256] [--resolve-every 0]
+        [--order-seed K]  (our mini-batch order only: the run-to-run spread on the same rows)
 
 Needs GPy (``pip install GPy``, an optional benchmark dependency) unless ``--skip-gpy``.
 
@@ -429,7 +430,7 @@ def compare_with_gpy(args: argparse.Namespace) -> dict[str, Any]:
     reference: dict[str, Any] | None = None
     if args.recipe == "adam":
         trace = train_svgp(gp, x, y, steps=args.steps, evaluate=evaluate,
-                           eval_every=args.eval_every, seed=args.seed, lr=args.lr,
+                           eval_every=args.eval_every, seed=args.order_seed, lr=args.lr,
                            schedule=args.lr_schedule, batch_size=args.batch_size,
                            resolve_every=args.resolve_every)
         how = "Adam, mini-batch ELBO (computed directly: MultitaskSVGP.elbo)"
@@ -672,8 +673,12 @@ def main() -> None:
     p.add_argument("--latency-only", action="store_true")
     p.add_argument("--latency-samples", type=int, default=2000)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--order-seed", type=int, default=None,
+                   help="seed of our mini-batch order only (default --seed)")
     p.add_argument("--data-dir", type=Path, default=REPO / "data")
     args = p.parse_args()
+    if args.order_seed is None:
+        args.order_seed = args.seed
     if args.steps is None:
         args.steps = 600 if args.recipe == "conjugate" else 1500
     torch.set_num_threads(1)

@@ -472,3 +472,36 @@ def test_direct_elbo_gives_ngd_the_natural_gradient_of_gpytorchs() -> None:
     whole = float(torch.cat([h.reshape(-1) for h in ref]).norm())
     for g, h in zip(ours, ref, strict=True):
         assert float((g - h).norm()) <= 1e-8 * whole, (g, h)
+
+
+@pytest.mark.parametrize(("dtype", "factor_dtype"), [
+    (torch.float64, torch.float64), (torch.float32, torch.float32),
+    (torch.float32, torch.float64)])
+def test_whitening_gradients_equal_autograd_through_cholesky_and_solve(
+        dtype: torch.dtype, factor_dtype: torch.dtype) -> None:
+    """_Whiten (the direct ELBO's A = L^-1 K_ZX, its gradients by products with L^-1)
+    against autograd through ``torch.linalg.cholesky`` and ``solve_triangular`` in float64:
+    float64 to rounding; float32 inputs with a float32 factor (the direct ELBO's usual
+    path) and with a float64 one (its path for an ill-conditioned K_ZZ) to float32
+    rounding, returned in float32."""
+    from torch_payload.models.svgp import _Whiten
+
+    g = torch.Generator().manual_seed(4)
+    T, M, B = 3, 12, 9
+    r = torch.randn(T, M, M, dtype=torch.float64, generator=g)
+    kzz64 = r @ r.transpose(-1, -2) + M * torch.eye(M, dtype=torch.float64)
+    kzx64 = torch.randn(T, M, B, dtype=torch.float64, generator=g)
+    w = torch.randn(T, M, B, dtype=torch.float64, generator=g)
+    ref_kzz, ref_kzx = kzz64.clone().requires_grad_(), kzx64.clone().requires_grad_()
+    ref_a = torch.linalg.solve_triangular(torch.linalg.cholesky(ref_kzz), ref_kzx, upper=False)
+    ref_gz, ref_gx = torch.autograd.grad((ref_a * w).sum(), (ref_kzz, ref_kzx))
+
+    kzz, kzx = kzz64.to(dtype).requires_grad_(), kzx64.to(dtype).requires_grad_()
+    chol = torch.linalg.cholesky(kzz.detach().to(factor_dtype))
+    a = _Whiten.apply(kzz, kzx, chol)
+    gz, gx = torch.autograd.grad((a * w.to(dtype)).sum(), (kzz, kzx))
+    assert a.dtype == gz.dtype == gx.dtype == dtype
+    tol = 1e-12 if dtype == torch.float64 else 1e-5
+    for got, want in ((a, ref_a), (gz, ref_gz), (gx, ref_gx)):
+        err = float((got.to(torch.float64) - want).abs().max() / want.abs().max())
+        assert err < tol, err

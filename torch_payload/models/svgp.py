@@ -36,7 +36,7 @@ covariance here, because no consumer of the predictions uses it.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import gpytorch
 import numpy as np
@@ -74,6 +74,43 @@ __all__ = ["FAST_CHOLESKY_MAX_COND", "ConjugateStatistics", "MultitaskSVGP",
 #: factor's pivots span less than this condition number's square root (float32's 6e-8
 #: rounding then stays below ~1e-3 in the solve); trained models measured 60-600.
 FAST_CHOLESKY_MAX_COND: float = 1e4
+
+
+class _Whiten(torch.autograd.Function):
+    r""":math:`A = L^{-1} K_{ZX}`, ``(T, M, B)``, of ``kzz: (T, M, M)``, ``kzx: (T, M, B)``
+    and the factor ``chol`` (:math:`L L^T = K_{ZZ}`, computed by the caller, its dtype the
+    one the product is formed in), with both gradients (to ``kzz`` and ``kzx``) by matrix
+    products with the explicit :math:`L^{-1}`: one triangular solve of an identity in the
+    forward pass and none in the backward, where autograd through ``cholesky`` and
+    ``solve_triangular`` takes three batched triangular solves, which run at about a third
+    of a matrix product's speed on a CPU. The gradients are Murray's (2016) for a Cholesky
+    factor: :math:`\bar K_{ZX} = L^{-T} \bar A`, :math:`\bar L = -\mathrm{tril}(\bar
+    K_{ZX} A^T)`, :math:`\bar K_{ZZ} = \tfrac12 L^{-T} (\Phi + \Phi^T) L^{-1}` with
+    :math:`\Phi = \mathrm{tril}(L^T \bar L)`, its diagonal halved; checked against autograd
+    through ``cholesky`` and ``solve_triangular`` (tests)."""
+
+    @staticmethod
+    def forward(ctx: Any, kzz: torch.Tensor, kzx: torch.Tensor, chol: torch.Tensor
+                ) -> torch.Tensor:
+        chol = chol.detach()
+        eye = torch.eye(chol.shape[-1], dtype=chol.dtype).expand_as(chol)
+        inv = torch.linalg.solve_triangular(chol, eye, upper=False)
+        a = inv @ kzx.to(chol.dtype)
+        ctx.save_for_backward(chol, inv, a)
+        ctx.dtypes = (kzz.dtype, kzx.dtype)
+        return a.to(kzx.dtype)
+
+    @staticmethod
+    def backward(ctx: Any, grad_a: torch.Tensor
+                 ) -> tuple[torch.Tensor, torch.Tensor, None]:
+        chol, inv, a = ctx.saved_tensors
+        inv_t = inv.transpose(-1, -2)
+        grad_kzx = inv_t @ grad_a.to(inv.dtype)
+        grad_chol = -(grad_kzx @ a.transpose(-1, -2)).tril()
+        phi = (chol.transpose(-1, -2) @ grad_chol).tril()
+        phi.diagonal(dim1=-2, dim2=-1).mul_(0.5)
+        g = inv_t @ (phi + phi.transpose(-1, -2)) @ inv
+        return (0.5 * g).to(ctx.dtypes[0]), grad_kzx.to(ctx.dtypes[1]), None
 
 
 def kmeans_inducing_points(
@@ -548,16 +585,17 @@ class MultitaskSVGP(gpytorch.models.ApproximateGP):
         kzz = rbf(zs, zs) + jitter * torch.eye(m_ind, dtype=z.dtype)
         kzx = rbf(zs, xs)
         chol = None
-        if z.dtype == torch.float32:
-            chol, info = torch.linalg.cholesky_ex(kzz)
-            d = chol.diagonal(dim1=-2, dim2=-1)
-            if bool((info != 0).any()) or not bool(
-                    (d.max(-1).values < FAST_CHOLESKY_MAX_COND ** 0.5 * d.min(-1).values)
-                    .all()):
-                chol = None
-        if chol is None:  # GPyTorch's own: float64, jitter raised until it factors
-            chol = psd_safe_cholesky(kzz.to(torch.float64))
-        a = torch.linalg.solve_triangular(chol, kzx.to(chol.dtype), upper=False).to(z.dtype)
+        with torch.no_grad():  # the factor's gradient is _Whiten's
+            if z.dtype == torch.float32:
+                chol, info = torch.linalg.cholesky_ex(kzz)
+                d = chol.diagonal(dim1=-2, dim2=-1)
+                if bool((info != 0).any()) or not bool(
+                        (d.max(-1).values < FAST_CHOLESKY_MAX_COND ** 0.5 * d.min(-1).values)
+                        .all()):
+                    chol = None
+            if chol is None:  # GPyTorch's own: float64, jitter raised until it factors
+                chol = psd_safe_cholesky(kzz.to(torch.float64))
+        a = _Whiten.apply(kzz, kzx, chol)
         mean = self.mean_module.constant[:, None] + (a * m[:, :, None]).sum(1)  # (T, B)
         var = (scale[:, None] + jitter - a.square().sum(1)
                + (s_half.transpose(-1, -2) @ a).square().sum(1))

@@ -204,3 +204,51 @@ def test_calibration_terms_reach_the_prior_and_bad_ones_are_refused(
         EffortGP(prior="rigid_body_calibrated", calibration_terms="ripple")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="prior='rigid_body' fits nothing"):
         EffortGP(prior="rigid_body", calibration_terms=["ripple"])
+
+
+@pytest.mark.parametrize("q_start", ["prior", "closed_form"])
+def test_q_start_closed_form_starts_fit_at_the_optimal_q(
+    q_start: str, tiny_path: Path, make_trainer: Callable[..., pl.Trainer]
+) -> None:
+    """``q_start="closed_form"``: when training starts, q(u) is already the ELBO's optimum
+    over the training rows for the initial kernel (the gradient of the ELBO by the
+    variational mean is ~0 there, and solving it again changes nothing); with ``"prior"``
+    it is GPyTorch's start (mean about zero, far from the optimum)."""
+    pl.seed_everything(0, verbose=False)
+    dm = PayloadDataModule(str(tiny_path), subsample=300, batch_size=100, val_fraction=0.2,
+                           test_fraction=0.2)
+    model = EffortGP(num_inducing=8, q_start=q_start, plot_trajectory=None)
+    seen: dict[str, float] = {}
+
+    class AtStart(pl.Callback):
+        def on_train_start(self, trainer: pl.Trainer, module: pl.LightningModule) -> None:
+            gp = module.gp  # type: ignore[attr-defined]
+            x, y = trainer.datamodule.train_arrays()  # type: ignore[attr-defined]
+            xs, ys = gp.standardize(x, y)
+            svgp = gp.svgp
+            svgp.train()
+            svgp.elbo(xs, ys, len(xs))  # GPyTorch's first call (whitening, caches)
+            mean = svgp.base_strategy._variational_distribution.variational_mean
+            before = mean.detach().clone()
+            (grad,) = torch.autograd.grad(svgp.elbo(xs, ys, len(xs)), mean)
+            seen["mean"] = float(before.norm())
+            seen["grad"] = float(grad.norm())
+            gp.solve_variational(x, y)
+            seen["moved"] = float((mean.detach() - before).norm())
+
+    make_trainer(max_steps=1, limit_val_batches=0, callbacks=[AtStart()]).fit(model,
+                                                                             datamodule=dm)
+    if q_start == "closed_form":
+        assert seen["mean"] > 1.0
+        assert seen["grad"] < 1e-3 * seen["mean"], seen
+        assert seen["moved"] < 1e-3 * seen["mean"], seen
+    else:
+        assert seen["mean"] < 0.05  # GPyTorch's N(0, I) plus its 1e-3 jitter of the mean
+        assert seen["grad"] > 1e-2, seen
+
+
+def test_q_start_refusals() -> None:
+    with pytest.raises(ValueError, match=r"q_start: expected one of \['prior', 'closed_form'\]"):
+        EffortGP(q_start="zero")
+    with pytest.raises(ValueError, match="'conjugate' solves q\\(u\\) in closed form every"):
+        EffortGP(variational="conjugate", q_start="closed_form")

@@ -345,6 +345,30 @@ class GPPredictor(nn.Module):
         self.y_scaler.fit(self.residual(x, y))
         self.svgp.init_inducing_points(self.x_scaler.transform(x.to(self.x_scaler.mean)), seed=seed)
 
+    @torch.no_grad()
+    def solve_variational(self, x: torch.Tensor, y: torch.Tensor, *,
+                          chunk_rows: int = PREDICT_CHUNK_ROWS) -> float:
+        """Set q(u) (and the noise, when learnt) to their closed-form optimum over the rows
+        ``x, y`` (physical units, the training rows) for the current kernel and inducing
+        points: :meth:`~torch_payload.models.MultitaskSVGP.conjugate_update` of the
+        statistics summed in chunks of ``chunk_rows`` (bounded memory). After
+        :meth:`initialize` this is a start for gradient training that GPyTorch's (q(u) the
+        prior) is not: measured in ``benchmarks/gp.py`` (7,000 rows, 210 inducing points,
+        Adam), GPy's held-out RMSE was first reached after 800-1,000 steps over four
+        mini-batch orders, against 1,175-1,325 from the prior. Returns the ELBO per row.
+        """
+        self._check_fitted()
+        xs, ys = self.standardize(x, y)
+        assert ys is not None
+        svgp = self.svgp
+        stats = None
+        for i in range(0, len(xs), chunk_rows):
+            part = svgp.conjugate_statistics(xs[i:i + chunk_rows], ys[i:i + chunk_rows])
+            stats = part if stats is None else stats.add_(part)
+        if stats is None:
+            raise ValueError("x, y: expected at least one row, got none")
+        return svgp.conjugate_update(stats, len(xs))
+
     def standardize(
         self, x: torch.Tensor, y: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor | None]:

@@ -3,7 +3,8 @@
     nice .venv/bin/python benchmarks/gp.py [--rows 7000] [--steps 1500] [--gpy-iters 1000]
         [--gpy-independent-iters 200] [--skip-gpy] [--skip-latency | --latency-only]
         [--lr 0.1] [--lr-schedule constant|cosine] [--batch-size 256] [--resolve-every 0]
-        [--order-seed K]  (our mini-batch order only: the run-to-run spread on the same rows)
+        [--q-start closed_form|prior] [--order-seed K]  (K: our mini-batch order only, the
+        run-to-run spread on the same rows)
 
 Needs GPy (``pip install GPy``, an optional benchmark dependency) unless ``--skip-gpy``.
 
@@ -55,6 +56,11 @@ mostly K_ZZ's factor and its gradient, O(T M^3), not the batch, while progress p
 falls); ``--resolve-every 100`` (q(u) and the noise set to their closed-form optimum over
 all rows every 100 Adam steps) 74 s / 1,200. The constant rate 0.1 at 256 rows stays the
 recipe: the held-out RMSE is limited by how fast the kernel and inducing points move.
+``--q-start closed_form`` (the default) starts q(u) and the noise at their closed-form
+optimum over the training rows (``GPModule(q_start="closed_form")``, inside the clock);
+``--q-start prior`` is GPyTorch's start. Measured 2026-12-18 over four ``--order-seed``
+(the mini-batch order only): first reach of GPy's RMSE at steps 675-900 against 1,175-1,325.
+
 ``--gpy-from results/gp.json`` reuses GPy's results of an earlier run on the same rows
 (checked) instead of refitting GPy; the table marks them "recorded run".
 
@@ -188,6 +194,7 @@ def train_svgp(
     reference_elbo: bool = False,
     schedule: str = "constant",
     resolve_every: int = 0,
+    q_start: str = "prior",
 ) -> list[dict[str, Any]]:
     """Adam on the mini-batch ELBO of an initialised ``gp``; ``evaluate`` every
     ``eval_every`` steps (and at the end) with the clocks stopped. With ``ngd_lr`` (a
@@ -219,6 +226,11 @@ def train_svgp(
     order, pos = torch.randperm(n, generator=g), 0
     trace: list[dict[str, Any]] = []
     cpu = wall = 0.0
+    if q_start == "closed_form":  # GPModule(q_start="closed_form"), inside the clock
+        c0, w0 = time.process_time(), time.perf_counter()
+        gp.solve_variational(x, y)
+        cpu += time.process_time() - c0
+        wall += time.perf_counter() - w0
     gp.train()
     for step in range(1, steps + 1):
         c0, w0 = time.process_time(), time.perf_counter()
@@ -432,8 +444,11 @@ def compare_with_gpy(args: argparse.Namespace) -> dict[str, Any]:
         trace = train_svgp(gp, x, y, steps=args.steps, evaluate=evaluate,
                            eval_every=args.eval_every, seed=args.order_seed, lr=args.lr,
                            schedule=args.lr_schedule, batch_size=args.batch_size,
-                           resolve_every=args.resolve_every)
-        how = "Adam, mini-batch ELBO (computed directly: MultitaskSVGP.elbo)"
+                           resolve_every=args.resolve_every, q_start=args.q_start)
+        how = ("Adam, mini-batch ELBO (computed directly: MultitaskSVGP.elbo)"
+               + ("; q(u) and the noise started at their closed-form optimum (GPModule"
+                  " q_start='closed_form', in the clock)" if args.q_start == "closed_form"
+                  else ""))
         if gp_reference is not None:
             print("ours again, on GPyTorch's VariationalELBO (side by side):", flush=True)
             ref_trace = train_svgp(gp_reference, x, y, steps=args.steps, evaluate=evaluate,
@@ -460,7 +475,7 @@ def compare_with_gpy(args: argparse.Namespace) -> dict[str, Any]:
             f" each, own inducing points and noise; float32; {how}", "recipe": args.recipe,
             "steps": args.steps, "batch_size": args.batch_size,
             "lr": args.hyper_lr if args.recipe == "conjugate" else args.lr,
-            "lr_schedule": args.lr_schedule,
+            "lr_schedule": args.lr_schedule, "q_start": args.q_start,
             "ngd_lr": args.ngd_lr if args.recipe == "natural" else None,
             "hyper_inducing": args.hyper_inducing if args.recipe == "conjugate" else None,
             "kmeans_cpu_s": init_cpu, "cpu_s": final["cpu_s"], "wall_s": final["wall_s"],
@@ -570,7 +585,11 @@ def markdown(result: dict[str, Any]) -> str:
             f" ({d['trajectories']} simulated trajectories, nominal plant, no noise, no payload),"
             f" {cmp['num_inducing']}"
             f" inducing points; test: {cmp['test_trajectories']} held-out trajectories"
-            f" ({cmp['test_rows']:,} rows). One thread each, CPU seconds.",
+            f" ({cmp['test_rows']:,} rows). One thread each, CPU seconds"
+            + (f"; ours measured {result['comparison_measured'][:10]}"
+               if result.get("comparison_measured") else "")
+            + ("; GPy's recorded run reused (`--gpy-from`: its fit is deterministic)"
+               if any("recorded" in g for g in cmp["gpy"].values()) else "") + ".",
             "",
             "| model | training CPU s | held-out RMSE [N m] | held-out R^2 | ours reaches that RMSE"
             f" after | speed-up | target >= {cmp['speedup_target']:.0f}x |",
@@ -578,7 +597,9 @@ def markdown(result: dict[str, Any]) -> str:
         ]
         o = cmp["ours"]
         recipe = o.get("recipe", "adam")
-        what = {"adam": f"{o['steps']} Adam steps",
+        start = (", q(u) started in closed form (`q_start='closed_form'`)"
+                 if o.get("q_start") == "closed_form" else "")
+        what = {"adam": f"{o['steps']} Adam steps{start}",
                 "natural": f"{o['steps']} NGD + Adam steps"}.get(
                     recipe, f"conjugate, {o['steps']} small-model steps")
         lines.append(f"| ours: GPyTorch SVGP, {what} | {o['cpu_s']:.1f} |"
@@ -613,7 +634,9 @@ def markdown(result: dict[str, Any]) -> str:
     lat = result.get("latency")
     if lat:
         lines += [
-            f"Serial predictor (effort GP then wrench GP), one sample, {lat['num_inducing']:,}"
+            (f"(Measured {result['latency_measured'][:10]}; the deployed predictor's latency"
+             " today is `predictor_latency.py`'s.) " if result.get("latency_measured") else "")
+            + f"Serial predictor (effort GP then wrench GP), one sample, {lat['num_inducing']:,}"
             f" inducing points per output, {lat['threads']} thread:",
             "",
             "| path | p50 ms | p99 ms | target p99 < 2 ms |",
@@ -672,6 +695,8 @@ def main() -> None:
     p.add_argument("--skip-latency", action="store_true")
     p.add_argument("--latency-only", action="store_true")
     p.add_argument("--latency-samples", type=int, default=2000)
+    p.add_argument("--q-start", choices=["prior", "closed_form"], default="closed_form",
+                   help="q(u) at the start (GPModule(q_start=...)); default closed_form")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--order-seed", type=int, default=None,
                    help="seed of our mini-batch order only (default --seed)")

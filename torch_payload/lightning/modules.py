@@ -256,8 +256,8 @@ class GPModule(pl.LightningModule):
             initial kernel and the k-means inducing points, and the noise with it:
             :meth:`~torch_payload.models.GPPredictor.solve_variational`; one pass over the
             rows, O(T M^2 N)). ``"adam"`` and ``"natural"`` only (``"conjugate"`` solves it
-            every epoch). In ``benchmarks/gp.py`` it reached GPy's held-out RMSE in 25-38 %
-            fewer Adam steps than the prior start over four mini-batch orders.
+            every epoch). In ``benchmarks/gp.py`` it reached GPy's held-out RMSE in 32-48 %
+            fewer Adam steps than the prior start, in each of four mini-batch orders.
     """
 
     #: Preset used when ``features`` is not given.

@@ -354,7 +354,7 @@ class GPPredictor(nn.Module):
         statistics summed in chunks of ``chunk_rows`` (bounded memory). After
         :meth:`initialize` this is a start for gradient training that GPyTorch's (q(u) the
         prior) is not: measured in ``benchmarks/gp.py`` (7,000 rows, 210 inducing points,
-        Adam), GPy's held-out RMSE was first reached after 800-1,000 steps over four
+        Adam), GPy's held-out RMSE was first reached after 675-900 steps over four
         mini-batch orders, against 1,175-1,325 from the prior. Returns the ELBO per row.
         """
         self._check_fitted()

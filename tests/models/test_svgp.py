@@ -383,13 +383,24 @@ def _grads(model: MultitaskSVGP, value: torch.Tensor) -> list[torch.Tensor]:
     return list(torch.autograd.grad(value, params))
 
 
+@pytest.mark.parametrize("by_inverse", [True, False])
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 def test_direct_elbo_equals_gpytorchs(trained: dict[torch.dtype, MultitaskSVGP],
-                                      dtype: torch.dtype) -> None:
+                                      dtype: torch.dtype, by_inverse: bool,
+                                      monkeypatch: pytest.MonkeyPatch) -> None:
     """The ELBO that training runs (computed directly) against GPyTorch's
-    ``VariationalELBO`` of the same trained model: value and every gradient."""
+    ``VariationalELBO`` of the same trained model: value and every gradient, with the
+    whitening by the explicit inverse factor (this model's size) and by autograd through
+    the triangular solve (the path of many inducing points, forced here)."""
     import copy
 
+    import torch_payload.models.svgp as svgp_module
+
+    assert svgp_module._whiten_by_inverse(24, 200)  # this model's path
+    assert not svgp_module._whiten_by_inverse(2100, 1024)  # the study's size
+    if not by_inverse:  # force the other path
+        monkeypatch.setattr(svgp_module, "_whiten_by_inverse", lambda m, b: False)
+        monkeypatch.setattr(svgp_module._Whiten, "apply", None)  # would fail if used
     model = copy.deepcopy(trained[dtype])
     model.train()
     x, y, _ = _sin_data(200, 5, dtype)

@@ -142,7 +142,12 @@ CALIBRATION_TERMS: Final = ("friction", "rotor_inertia", "offset", "load_frictio
 #: for training, 3 other runs to test) the link corrections left the calibrated physics'
 #: held-out RMSE the same to +-0.1 N m per joint (34 combinations fitted) and took 3x the
 #: time; the load friction took J2 from 4.5 to 3.9 N m and J3 from 2.2 to 1.9.
-#: ``friction_shape``: see :data:`FRICTION_SHAPE_VELOCITIES`.
+#: ``friction_shape``: see :data:`FRICTION_SHAPE_VELOCITIES`. ``ripple`` is not among them:
+#: on that UR10e it took J3-J6 down by 0.01-0.05 N m but J1, which shows no ripple, from
+#: 3.28 to 3.46 N m (its 24 columns fit part of J1's slow residual, which does not carry
+#: over to new runs); on the simulated perturbed unit (realistic noise, parallel-filtered
+#: inputs with qd from q; one-off 2026-12-18) it took J1 / J2 from 0.55 / 0.73 to 0.34 /
+#: 0.58 N m.
 DEFAULT_CALIBRATION_TERMS: Final = ("friction", "rotor_inertia", "offset", "load_friction",
                                     "friction_shape")
 

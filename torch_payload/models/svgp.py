@@ -35,6 +35,7 @@ covariance here, because no consumer of the predictions uses it.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from typing import TYPE_CHECKING, Any
 
@@ -74,6 +75,22 @@ __all__ = ["FAST_CHOLESKY_MAX_COND", "ConjugateStatistics", "MultitaskSVGP",
 #: factor's pivots span less than this condition number's square root (float32's 6e-8
 #: rounding then stays below ~1e-3 in the solve); trained models measured 60-600.
 FAST_CHOLESKY_MAX_COND: float = 1e4
+
+
+#: The direct ELBO whitens by an explicit inverse factor (:class:`_Whiten`) while the inducing
+#: points number at most this or half the batch, whichever is more; beyond, by autograd
+#: through ``cholesky`` and ``solve_triangular``, whose triangular solves then cost less
+#: than _Whiten's three M^3 products. Measured (one thread, T = 6 outputs, forward and
+#: backward of A): M = 210 / B = 256 26 ms against 33 (autograd), 256 / 256 33 against 37,
+#: 500 / 1024 270 against 295, 500 / 256 a tie, 1000 / 256 1,040 against 800, 1000 / 1024
+#: 1,300 against 1,180.
+WHITEN_BY_INVERSE_MAX_M: int = 256
+
+
+def _whiten_by_inverse(num_inducing: int, batch: int) -> bool:
+    """Whether the direct ELBO whitens by :class:`_Whiten` (see
+    :data:`WHITEN_BY_INVERSE_MAX_M`)."""
+    return num_inducing <= max(WHITEN_BY_INVERSE_MAX_M, batch // 2)
 
 
 class _Whiten(torch.autograd.Function):
@@ -584,8 +601,10 @@ class MultitaskSVGP(gpytorch.models.ApproximateGP):
 
         kzz = rbf(zs, zs) + jitter * torch.eye(m_ind, dtype=z.dtype)
         kzx = rbf(zs, xs)
+        by_inverse = _whiten_by_inverse(m_ind, x.shape[0])
         chol = None
-        with torch.no_grad():  # the factor's gradient is _Whiten's
+        # by_inverse: the factor's gradient is _Whiten's
+        with torch.no_grad() if by_inverse else contextlib.nullcontext():
             if z.dtype == torch.float32:
                 chol, info = torch.linalg.cholesky_ex(kzz)
                 d = chol.diagonal(dim1=-2, dim2=-1)
@@ -595,7 +614,10 @@ class MultitaskSVGP(gpytorch.models.ApproximateGP):
                     chol = None
             if chol is None:  # GPyTorch's own: float64, jitter raised until it factors
                 chol = psd_safe_cholesky(kzz.to(torch.float64))
-        a = _Whiten.apply(kzz, kzx, chol)
+        if by_inverse:
+            a = _Whiten.apply(kzz, kzx, chol)
+        else:
+            a = torch.linalg.solve_triangular(chol, kzx.to(chol.dtype), upper=False).to(z.dtype)
         mean = self.mean_module.constant[:, None] + (a * m[:, :, None]).sum(1)  # (T, B)
         var = (scale[:, None] + jitter - a.square().sum(1)
                + (s_half.transpose(-1, -2) @ a).square().sum(1))

@@ -352,7 +352,10 @@ class RigidBodyPrior(ChainDynamics):
 
     def ripple_torque(self, q: torch.Tensor) -> torch.Tensor:
         r"""The ``ripple`` term :math:`\sum_h a_{jh} \sin(w_h q_j) + b_{jh} \cos(w_h q_j)`,
-        ``(B, n)`` [N m] of ``q: (B, n)``."""
+        ``(B, n)`` [N m] of ``q: (B, n)``; zeros without evaluating the harmonics while
+        no coefficient is set (the default: ``ripple`` is an opt-in term)."""
+        if not bool(self.ripple.any()):
+            return torch.zeros_like(q)
         angle = q.unsqueeze(-1) * self.ripple_frequency
         return (torch.sin(angle) * self.ripple[..., 0]
                 + torch.cos(angle) * self.ripple[..., 1]).sum(-1)

@@ -306,13 +306,7 @@ def train_conjugate(
         small.fit_minibatch(xs, ys, steps=chunk, batch_size=batch_size, lr=lr, ngd_lr=ngd_lr,
                             seed=seed + done)
         svgp.copy_hyperparameters_(small)
-        stats = None
-        for i in range(0, len(xs), EVAL_CHUNK_ROWS):
-            rows = slice(i, i + EVAL_CHUNK_ROWS)
-            part = svgp.conjugate_statistics(xs[rows], ys[rows])
-            stats = part if stats is None else stats.add_(part)
-        assert stats is not None
-        elbo = svgp.conjugate_update(stats, len(xs))
+        elbo = gp.solve_variational(x, y, chunk_rows=EVAL_CHUNK_ROWS)
         cpu += time.process_time() - c0
         wall += time.perf_counter() - w0
         done += chunk

@@ -143,7 +143,7 @@ CALIBRATION_TERMS: Final = ("friction", "rotor_inertia", "offset", "load_frictio
 #: held-out RMSE the same to +-0.1 N m per joint (34 combinations fitted) and took 3x the
 #: time; the load friction took J2 from 4.5 to 3.9 N m and J3 from 2.2 to 1.9.
 #: ``friction_shape``: see :data:`FRICTION_SHAPE_VELOCITIES`. ``ripple`` is not among them:
-#: on that UR10e it took J3-J6 down by 0.01-0.05 N m but J1, which shows no ripple, from
+#: on that UR10e it took J2-J6 down by 0.01-0.05 N m but J1, which shows no ripple, from
 #: 3.28 to 3.46 N m (its 24 columns fit part of J1's slow residual, which does not carry
 #: over to new runs); on the simulated perturbed unit (realistic noise, parallel-filtered
 #: inputs with qd from q; one-off 2026-12-18) it took J1 / J2 from 0.55 / 0.73 to 0.34 /
@@ -168,7 +168,7 @@ FRICTION_SHAPE_VELOCITIES: Final = (3e-4, 1e-3, 3e-3, 1e-2, 3e-2, 1e-1, 3e-1)
 #: simulator's ``sim.plant.GEAR_RATIO``, the URDF's rotor-inertia assumption). On the real
 #: UR10e's payload-free runs (``benchmarks/real_ur10e_gp.py``, residual of the calibrated
 #: physics, fitted on the training runs, judged on the others) the residual's q-locked
-#: peaks lie at 101, 202, 808, 1010 and 1212 rad^-1 (J3-J6).
+#: peaks lie at 101, 202, 808, 1010 and 1212 rad^-1 (J2-J6; none on J1), 0.04-0.88 N m.
 RIPPLE_GEAR_RATIO: Final = 101.0
 #: Harmonics h of the motor angle the ``ripple`` term fits (two columns each per joint):
 #: every one up to 12, which covers the real UR10e's peaks and the simulated unit's 6th.

@@ -247,7 +247,7 @@ def train_svgp(
         for sched in scheds:
             sched.step()
         if resolve_every and (step == 1 or step % resolve_every == 0):
-            svgp.conjugate_update(svgp.conjugate_statistics(xs, ys), n)
+            gp.solve_variational(x, y, chunk_rows=n)  # one chunk: all rows at once
             svgp.base_strategy._clear_cache()
         cpu += time.process_time() - c0
         wall += time.perf_counter() - w0

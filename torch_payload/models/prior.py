@@ -391,18 +391,20 @@ class RigidBodyPrior(ChainDynamics):
 
           .. math:: y_j - \tau_{rb,j} = f_{c,j} t_j + f_{v,j} \dot q_j + I_{r,j} \ddot q_j
                     + o_j + \mu_j |\tau_{rb,j}| t_j + L_j \delta
-                    + \textstyle\sum_k c_{jk} \tanh(\dot q_j / v_k),
+                    + \textstyle\sum_k c_{jk} \tanh(\dot q_j / v_k)
+                    + \textstyle\sum_h a_{jh} \sin(w_h q_j) + b_{jh} \cos(w_h q_j),
                     \quad t_j = \tanh(\dot q_j / v_{c,j})
 
           with each joint's :math:`v_{c,j}` the candidate of
           :data:`COULOMB_VELOCITY_CANDIDATES` that leaves that joint the smallest residual
           (with ``links``, which couple the joints, one for all: the smallest product of
-          the joints' residual rms), chosen with one tanh (the shape's sum left out);
-          with ``friction_shape`` everything is then fitted again at those v_c with the
-          shape's scales :data:`FRICTION_SHAPE_VELOCITIES` other than v_{c,j}. The friction
-          columns (f_c, f_v, c_jk) carry a weak prior (their values before, or 0, each with
-          the std of the joint's measured effort): only where the rows cannot tell them
-          apart does it decide. Measured on the realistic-noise nominal UR5 of
+          the joints' residual rms), chosen with one tanh (the shape's sum and the ripple
+          left out); with ``friction_shape`` or ``ripple`` everything is then fitted again
+          at those v_c with the shape's scales :data:`FRICTION_SHAPE_VELOCITIES` other than
+          v_{c,j} and the ripple's frequencies ``ripple_frequency`` beside them. The
+          columns f_c, f_v, c_jk, a_jh and b_jh carry a weak prior (their values before, or
+          0, each with the std of the joint's measured effort): only where the rows cannot
+          tell them apart does it decide. Measured on the realistic-noise nominal UR5 of
           ``benchmarks/live.py`` (the calibrated physics alone on new trajectories, J1-3):
           2.24 / 1.87 / 1.11 N m against 2.78 / 2.41 / 1.76 with one v_c for all, which
           the joint weights had made a tie broken by rounding. Each joint's
@@ -430,7 +432,8 @@ class RigidBodyPrior(ChainDynamics):
         Returns:
             what changed (also kept in :attr:`calibration`): per joint ``friction``,
             ``damping``, ``rotor_inertia``, ``effort_offset``, ``load_friction``,
-            ``friction_shape`` (per joint, the c_k of ``friction_shape_velocity``), the chosen
+            ``friction_shape`` (per joint, the c_k of ``friction_shape_velocity``),
+            ``ripple`` (per joint and harmonic, the (a, b) of ``ripple_frequency``), the chosen
             ``coulomb_velocity`` (``before`` and ``after``), ``terms``, the fitted
             ``link_parameters`` (``link.<phi name>`` of :attr:`link_names`) with their
             ``link_delta``, the training ``residual_rms`` per joint, and the
@@ -645,15 +648,15 @@ _TERM_BUFFERS: Final[dict[str, tuple[str, ...]]] = {
 }
 
 
-def _friction_prior(p: int, k: int, names: list[str], n_shape: int, friction: torch.Tensor,
+def _friction_prior(p: int, k: int, names: list[str], n_extra: int, friction: torch.Tensor,
                     damping: torch.Tensor, y_rms: torch.Tensor
                     ) -> tuple[torch.Tensor, torch.Tensor]:
-    """The weak prior of :func:`_weighted_lstsq` on the friction columns of a calibration's
-    design (``p`` columns, ``k`` joints, the terms ``names`` then ``n_shape`` shape scales):
-    f_c and f_v about their values before, the shape's coefficients about 0, each with the
-    std of that joint's measured effort (``y_rms``; f_v's per rad/s: no friction of a joint
-    is larger than its whole effort, scale-free, a wrist's N m and a shoulder's alike);
-    other columns free."""
+    """The weak prior of :func:`_weighted_lstsq` on a calibration's design (``p`` columns,
+    ``k`` joints, the terms ``names`` then ``n_extra`` extra columns: the friction shape's
+    scales and the ripple's sines and cosines): f_c and f_v about their values before, the
+    extra columns' coefficients about 0, each with the std of that joint's measured effort
+    (``y_rms``; f_v's per rad/s: no friction or ripple of a joint is larger than its whole
+    effort, scale-free, a wrist's N m and a shoulder's alike); other columns free."""
     mean = torch.zeros(p, dtype=torch.float64)
     std = torch.full((p,), float("inf"), dtype=torch.float64)
     s = y_rms.clamp_min(1e-6)
@@ -663,7 +666,7 @@ def _friction_prior(p: int, k: int, names: list[str], n_shape: int, friction: to
             mean[c * k:(c + 1) * k] = before
             std[c * k:(c + 1) * k] = s
     start = len(names) * k
-    for c in range(n_shape):
+    for c in range(n_extra):
         std[start + c * k:start + (c + 1) * k] = s
     return mean, std
 

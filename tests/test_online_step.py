@@ -125,7 +125,10 @@ def test_driver_per_sample_is_the_driver(rec: dict[str, Path], source: str) -> N
     # rows changed by 1e-15 relative move it by ~1e-10 of its std
     scale = np.abs(a.estimate) + a.std
     assert (np.abs(b.estimate - a.estimate) / scale).max() < 1e-8
-    assert np.isfinite(b.update_us).all() and b.update_us.min() > a.update_us.min()
+    # what each run timed is said by ``timed`` (above); comparing the two runs' clocks
+    # (the step's minimum above the update's) failed once on a fresh clone, 22.5 against
+    # 25.9 us: a wall-clock comparison, which no test may make
+    assert np.isfinite(b.update_us).all() and bool((b.update_us > 0).all())
 
 
 def test_step_refuses_what_does_not_fit(rec: dict[str, Path]) -> None:

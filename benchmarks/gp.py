@@ -104,6 +104,7 @@ from torch_payload.models import (
     regression_metrics,
 )
 from torch_payload.models._settings import DEFAULT_NOISE_FLOOR
+from torch_payload.models.svgp import adam
 from torch_payload.sim import GenerationConfig, generate_dataset
 
 REPO = Path(__file__).resolve().parents[1]
@@ -218,9 +219,9 @@ def train_svgp(
 
     svgp = gp.svgp
     opts: list[torch.optim.Optimizer] = (
-        [torch.optim.Adam(gp.parameters(), lr=lr)] if ngd_lr is None else
+        [adam(gp.parameters(), lr=lr)] if ngd_lr is None else
         [gpytorch.optim.NGD(svgp.variational_parameters(), num_data=n, lr=ngd_lr),
-         torch.optim.Adam(svgp.hyperparameters(), lr=lr)])
+         adam(svgp.hyperparameters(), lr=lr)])
     scheds = [lr_scheduler(opts[-1], schedule, steps)]
     g = torch.Generator().manual_seed(seed)
     order, pos = torch.randperm(n, generator=g), 0

@@ -282,10 +282,13 @@ def test_from_checkpoints_export_equals_predict_frame(checkpoints: dict[str, Pat
         std = torch.as_tensor(ref[[f"{c}_std" for c in WRENCH_COLUMNS]].to_numpy(copy=True))
         torch.testing.assert_close(out.wrench, pred, rtol=0, atol=1e-6)
         torch.testing.assert_close(out.isolated, iso, rtol=0, atol=1e-6)
-        if rank in (None, 12):  # exact, and full rank (M = 12): std to 1e-6 relative
-            assert float((out.wrench_var.sqrt() / std - 1).abs().max()) < 1e-6, rank
+        err = float((out.wrench_var.sqrt() / std - 1).abs().max())
+        if rank is None:  # the exact variance
+            assert err < 1e-6
+        elif rank == 12:  # full rank (M = 12), float32 factors: std to float32's rounding
+            assert err < 1e-5  # (1.1e-6 measured; float32's unit rounding is 6e-8)
         else:
-            assert float((out.wrench_var.sqrt() / std - 1).abs().max()) > 1e-6  # truncated
+            assert err > 1e-2  # truncated (1.7 measured)
 
 
 def _cli(argv: list[str]) -> int:

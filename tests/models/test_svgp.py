@@ -383,24 +383,14 @@ def _grads(model: MultitaskSVGP, value: torch.Tensor) -> list[torch.Tensor]:
     return list(torch.autograd.grad(value, params))
 
 
-@pytest.mark.parametrize("by_inverse", [True, False])
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 def test_direct_elbo_equals_gpytorchs(trained: dict[torch.dtype, MultitaskSVGP],
-                                      dtype: torch.dtype, by_inverse: bool,
-                                      monkeypatch: pytest.MonkeyPatch) -> None:
-    """The ELBO that training runs (computed directly) against GPyTorch's
-    ``VariationalELBO`` of the same trained model: value and every gradient, with the
-    whitening by the explicit inverse factor (this model's size) and by autograd through
-    the triangular solve (the path of many inducing points, forced here)."""
+                                      dtype: torch.dtype) -> None:
+    """The ELBO that training runs (computed directly: the whitening by the explicit inverse
+    factor, the kernel and the predictive terms with their gradients written out) against
+    GPyTorch's ``VariationalELBO`` of the same trained model: value and every gradient."""
     import copy
 
-    import torch_payload.models.svgp as svgp_module
-
-    assert svgp_module._whiten_by_inverse(24, 200)  # this model's path
-    assert not svgp_module._whiten_by_inverse(2100, 1024)  # the study's size
-    if not by_inverse:  # force the other path
-        monkeypatch.setattr(svgp_module, "_whiten_by_inverse", lambda m, b: False)
-        monkeypatch.setattr(svgp_module._Whiten, "apply", None)  # would fail if used
     model = copy.deepcopy(trained[dtype])
     model.train()
     x, y, _ = _sin_data(200, 5, dtype)
@@ -516,3 +506,70 @@ def test_whitening_gradients_equal_autograd_through_cholesky_and_solve(
     for got, want in ((a, ref_a), (gz, ref_gz), (gx, ref_gx)):
         err = float((got.to(torch.float64) - want).abs().max() / want.abs().max())
         assert err < tol, err
+
+
+def test_tril_inverse_equals_a_triangular_solve() -> None:
+    """_tril_inverse (by halves, blocks of 64) against a triangular solve of the identity,
+    at sizes that split unevenly and one that is a single block."""
+    from torch_payload.models.svgp import _tril_inverse
+
+    g = torch.Generator().manual_seed(5)
+    for n in (7, 64, 65, 210):
+        r = torch.randn(2, n, n, dtype=torch.float64, generator=g)
+        chol = torch.linalg.cholesky(r @ r.transpose(-1, -2) / n
+                                     + 0.1 * torch.eye(n, dtype=torch.float64))
+        want = torch.linalg.solve_triangular(chol, torch.eye(n, dtype=torch.float64)
+                                             .expand_as(chol), upper=False)
+        got = _tril_inverse(chol)
+        assert torch.equal(got.triu(1), torch.zeros_like(got))
+        assert float((got - want).abs().max() / want.abs().max()) < 1e-12, n
+
+
+def test_rbf_and_predictive_gradients_equal_autograd() -> None:
+    """_RBF (the kernel matrix with its gradients written out) and _Predictive (the whitened
+    mean and variance terms) against autograd through the same expressions, float64: values
+    and the gradients of every input, with inputs of two different sizes and a repeated
+    point (a zero distance, where the kernel's clamp sits)."""
+    from torch_payload.models.svgp import _RBF, _Predictive
+
+    g = torch.Generator().manual_seed(6)
+    T, P, Q, D = 3, 9, 11, 4
+    a = torch.randn(T, P, D, dtype=torch.float64, generator=g)
+    b = torch.randn(T, Q, D, dtype=torch.float64, generator=g)
+    b[:, 0] = a[:, 0]
+    scale = 0.5 + torch.rand(T, dtype=torch.float64, generator=g)
+    w = torch.randn(T, P, Q, dtype=torch.float64, generator=g)
+
+    def reference(a: torch.Tensor, b: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
+        d2 = ((a[:, :, None, :] - b[:, None, :, :]) ** 2).sum(-1)
+        return scale[:, None, None] * torch.exp(-0.5 * d2)
+
+    inputs = [t.clone().requires_grad_() for t in (a, b, scale)]
+    ref = reference(*inputs)
+    ref_g = torch.autograd.grad((ref * w).sum(), inputs)
+    inputs = [t.clone().requires_grad_() for t in (a, b, scale)]
+    got = _RBF.apply(*inputs)
+    got_g = torch.autograd.grad((got * w).sum(), inputs)
+    torch.testing.assert_close(got, ref.detach(), rtol=1e-12, atol=1e-14)
+    for x, y in zip(got_g, ref_g, strict=True):
+        torch.testing.assert_close(x, y, rtol=1e-10, atol=1e-12)
+
+    M, B = 8, 13
+    a = torch.randn(T, M, B, dtype=torch.float64, generator=g)
+    m = torch.randn(T, M, dtype=torch.float64, generator=g)
+    s_half = torch.randn(T, M, M, dtype=torch.float64, generator=g).tril()
+    w_mean, w_var = (torch.randn(T, B, dtype=torch.float64, generator=g) for _ in range(2))
+    inputs = [t.clone().requires_grad_() for t in (a, m, s_half)]
+    ia, im, isq = inputs
+    ref_mean = (ia * im[:, :, None]).sum(1)
+    ref_var = (isq.transpose(-1, -2) @ ia).square().sum(1) - ia.square().sum(1)
+    ref_g = torch.autograd.grad((ref_mean * w_mean).sum() + (ref_var * w_var).sum(), inputs)
+    inputs = [t.clone().requires_grad_() for t in (a, m, s_half)]
+    mean, var = _Predictive.apply(*inputs)
+    got_g = torch.autograd.grad((mean * w_mean).sum() + (var * w_var).sum(), inputs)
+    torch.testing.assert_close(mean, ref_mean.detach(), rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(var, ref_var.detach(), rtol=1e-12, atol=1e-12)
+    for x, y in zip(got_g, ref_g, strict=True):
+        torch.testing.assert_close(x, y, rtol=1e-10, atol=1e-12)
+    only_mean = torch.autograd.grad(_Predictive.apply(*inputs)[0].sum(), inputs[0])[0]
+    torch.testing.assert_close(only_mean, m[:, :, None].expand(T, M, B))

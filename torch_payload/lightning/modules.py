@@ -109,6 +109,7 @@ from torch_payload.models.predictor import (
     StdCalibrationAccumulator,
 )
 from torch_payload.models.svgp import ConjugateStatistics, MultitaskSVGP
+from torch_payload.models.svgp import adam as svgp_adam
 
 #: Most validation rows whose predictive variance fit computes each epoch for the std's
 #: recalibration (a strided subset; the 95 % quantile of 8,192 rows is within about 0.5 %
@@ -505,7 +506,7 @@ class GPModule(pl.LightningModule):
             return None  # the small model's optimizers live in its own loop
         schedule = str(self.hparams.get("lr_schedule", "constant"))
         if self.automatic_optimization:
-            adam = torch.optim.Adam(self.gp.parameters(), lr=lr)
+            adam = svgp_adam(self.gp.parameters(), lr=lr)
             if schedule == "constant":
                 return adam
             return {"optimizer": adam, "lr_scheduler": {
@@ -517,7 +518,7 @@ class GPModule(pl.LightningModule):
             self.gp.svgp.variational_parameters(), num_data=max(int(self.num_data), 1),
             lr=float(self.hparams["ngd_lr"]),
         )
-        adam = torch.optim.Adam(self.gp.svgp.hyperparameters(), lr=lr)
+        adam = svgp_adam(self.gp.svgp.hyperparameters(), lr=lr)
         if schedule == "constant":
             return [ngd, adam]
         # manual optimization: the training step steps the scheduler

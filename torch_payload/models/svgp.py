@@ -35,8 +35,8 @@ covariance here, because no consumer of the predictions uses it.
 
 from __future__ import annotations
 
-import contextlib
 import math
+from collections.abc import Iterable
 from typing import TYPE_CHECKING, Any
 
 import gpytorch
@@ -68,7 +68,7 @@ from torch_payload.models._settings import (
 if TYPE_CHECKING:
     from torch_payload.models.fast import FastSVGP
 
-__all__ = ["FAST_CHOLESKY_MAX_COND", "ConjugateStatistics", "MultitaskSVGP",
+__all__ = ["FAST_CHOLESKY_MAX_COND", "ConjugateStatistics", "MultitaskSVGP", "adam",
            "kmeans_inducing_points"]
 
 #: :meth:`MultitaskSVGP.elbo` factors a float32 model's K_ZZ in float32 only while the
@@ -77,57 +77,158 @@ __all__ = ["FAST_CHOLESKY_MAX_COND", "ConjugateStatistics", "MultitaskSVGP",
 FAST_CHOLESKY_MAX_COND: float = 1e4
 
 
-#: The direct ELBO whitens by an explicit inverse factor (:class:`_Whiten`) while the inducing
-#: points number at most this or half the batch, whichever is more; beyond, by autograd
-#: through ``cholesky`` and ``solve_triangular``, whose triangular solves then cost less
-#: than _Whiten's three M^3 products. Measured (one thread, T = 6 outputs, forward and
-#: backward of A): M = 210 / B = 256 26 ms against 33 (autograd), 256 / 256 33 against 37,
-#: 500 / 1024 270 against 295, 500 / 256 a tie, 1000 / 256 1,040 against 800, 1000 / 1024
-#: 1,300 against 1,180.
-WHITEN_BY_INVERSE_MAX_M: int = 256
+def adam(params: Iterable[torch.nn.Parameter], *, lr: float) -> torch.optim.Adam:
+    """The Adam that trains these models (:meth:`MultitaskSVGP.fit_minibatch`,
+    :class:`~torch_payload.lightning.GPModule`, the benchmarks): PyTorch's fused
+    implementation, one kernel over all parameters per step instead of a dozen elementwise
+    passes each; the same update to rounding. Measured at 210 inducing points, 6 outputs,
+    batches of 256, one thread: 24.5 ms a training step against 26-28 ms (three pairs)."""
+    return torch.optim.Adam(params, lr=lr, fused=True)
 
 
-def _whiten_by_inverse(num_inducing: int, batch: int) -> bool:
-    """Whether the direct ELBO whitens by :class:`_Whiten` (see
-    :data:`WHITEN_BY_INVERSE_MAX_M`)."""
-    return num_inducing <= max(WHITEN_BY_INVERSE_MAX_M, batch // 2)
+#: :func:`_tril_inverse` inverts blocks up to this size by one triangular solve.
+_TRIL_INVERSE_BLOCK: int = 64
+
+
+def _tril_inverse(chol: torch.Tensor) -> torch.Tensor:
+    r""":math:`L^{-1}` of a batch of lower triangular ``chol: (..., M, M)``, by halves:
+    :math:`\begin{pmatrix} A & 0 \\ C & D \end{pmatrix}^{-1} = \begin{pmatrix} A^{-1} & 0
+    \\ -D^{-1} C A^{-1} & D^{-1} \end{pmatrix}`, recursively, blocks of at most
+    :data:`_TRIL_INVERSE_BLOCK` by a triangular solve of an identity. A solve of the whole
+    identity costs M^3 multiply-adds (the solver does not know its right-hand side is
+    triangular); the halves cost about M^3 / 3, in matrix products. Measured (one thread,
+    6 x 210 x 210, float32): 1.7 ms against 3.3 ms, the same rounding error (1.7e-7
+    against 1.5e-7 of the largest entry, against float64)."""
+    n = chol.shape[-1]
+    if n <= _TRIL_INVERSE_BLOCK:
+        eye = torch.eye(n, dtype=chol.dtype).expand_as(chol)
+        return torch.linalg.solve_triangular(chol, eye, upper=False)
+    h = n // 2
+    a_inv = _tril_inverse(chol[..., :h, :h])
+    d_inv = _tril_inverse(chol[..., h:, h:])
+    out = chol.new_zeros(chol.shape)
+    out[..., :h, :h] = a_inv
+    out[..., h:, h:] = d_inv
+    out[..., h:, :h] = -(d_inv @ (chol[..., h:, :h] @ a_inv))
+    return out
+
+
+_LOG2E: float = 1.0 / math.log(2.0)
+
+
+class _RBF(torch.autograd.Function):
+    r""":math:`K_{ij} = s \exp(-\tfrac12 \lVert a_i - b_j \rVert^2)` of ``a: (T, P, D)``,
+    ``b: (T, Q, D)`` (already divided by the length-scales) and ``scale: (T,)``, ``(T, P, Q)``,
+    in place in one buffer, with the gradients written out: with :math:`H = \bar K \odot K`,
+    :math:`\bar a_i = \sum_j H_{ij} (b_j - a_i)`, :math:`\bar b_j = \sum_i H_{ij} (a_i -
+    b_j)`, :math:`\bar s = \sum H / s`. Autograd through the same expression keeps and
+    revisits six ``(T, P, Q)`` intermediates (the direct ELBO's largest tensors, with the
+    batch as Q). Checked against autograd (tests)."""
+
+    @staticmethod
+    def forward(ctx: Any, a: torch.Tensor, b: torch.Tensor, scale: torch.Tensor
+                ) -> torch.Tensor:
+        # K = 2^(log2 s - d2 log2(e) / 2), the constants folded into the product's terms
+        # (exp2 of float32 runs at twice exp's speed here); d2 >= 0 as a clamp at log2 s
+        log2_s = scale.log2()[:, None, None]
+        half = 0.5 * _LOG2E
+        k = ((a * a).sum(-1, keepdim=True).mul(-half).add_(log2_s)
+             + (b * b).sum(-1).unsqueeze(-2).mul(-half))
+        k.baddbmm_(a, b.transpose(-1, -2), alpha=_LOG2E)
+        torch.minimum(k, log2_s, out=k).exp2_()
+        ctx.save_for_backward(a, b, scale, k)
+        return k
+
+    @staticmethod
+    def backward(ctx: Any, grad: torch.Tensor
+                 ) -> tuple[torch.Tensor | None, torch.Tensor | None, torch.Tensor | None]:
+        a, b, scale, k = ctx.saved_tensors
+        h = grad * k
+        grad_a = grad_b = grad_s = None
+        if ctx.needs_input_grad[0]:
+            grad_a = torch.baddbmm(-h.sum(-1, keepdim=True) * a, h, b)
+        if ctx.needs_input_grad[1]:
+            grad_b = torch.baddbmm(-h.sum(-2).unsqueeze(-1) * b, h.transpose(-1, -2), a)
+        if ctx.needs_input_grad[2]:
+            grad_s = h.sum((-1, -2)) / scale
+        return grad_a, grad_b, grad_s
+
+
+class _Predictive(torch.autograd.Function):
+    r"""The whitened predictive terms of ``a: (T, M, B)`` (:math:`A = L^{-1} K_{ZX}`),
+    ``m: (T, M)`` and ``s_half: (T, M, M)``: the mean's :math:`A^T m` and the variance's
+    :math:`\lVert S^{1/2 T} A \rVert^2 - \lVert A \rVert^2` per column, both ``(T, B)``,
+    with the gradients written out (:math:`V = S^{1/2 T} A`, :math:`\bar V = 2 V \bar v`,
+    :math:`\bar A = m \bar\mu^T - 2 A \bar v + S^{1/2} \bar V`, :math:`\bar S^{1/2} = A
+    \bar V^T`, :math:`\bar m = A \bar\mu`): two ``(T, M, B)`` passes of the backward
+    where autograd's elementwise expression takes eight. Checked against autograd (tests)."""
+
+    @staticmethod
+    def forward(ctx: Any, a: torch.Tensor, m: torch.Tensor, s_half: torch.Tensor
+                ) -> tuple[torch.Tensor, torch.Tensor]:
+        v = s_half.transpose(-1, -2) @ a
+        mean = (m.unsqueeze(-2) @ a).squeeze(-2)
+        # (not linalg.vector_norm: eight times slower here, one thread)
+        var = (v * v).sum(-2) - (a * a).sum(-2)
+        ctx.save_for_backward(a, m, s_half, v)
+        return mean, var
+
+    @staticmethod
+    def backward(ctx: Any, grad_mean: torch.Tensor | None, grad_var: torch.Tensor | None
+                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        a, m, s_half, v = ctx.saved_tensors
+        if grad_mean is None:
+            grad_mean = a.new_zeros(a.shape[0], a.shape[-1])
+        if grad_var is None:
+            grad_var = a.new_zeros(a.shape[0], a.shape[-1])
+        gv = grad_var.unsqueeze(-2)
+        grad_v = (v * gv).mul_(2.0)
+        outer = m.unsqueeze(-1) * grad_mean.unsqueeze(-2)
+        grad_a = torch.baddbmm(outer.addcmul_(a, gv, value=-2.0), s_half, grad_v)
+        grad_m = (a @ grad_mean.unsqueeze(-1)).squeeze(-1)
+        grad_s = a @ grad_v.transpose(-1, -2)
+        return grad_a, grad_m, grad_s
 
 
 class _Whiten(torch.autograd.Function):
     r""":math:`A = L^{-1} K_{ZX}`, ``(T, M, B)``, of ``kzz: (T, M, M)``, ``kzx: (T, M, B)``
     and the factor ``chol`` (:math:`L L^T = K_{ZZ}`, computed by the caller, its dtype the
     one the product is formed in), with both gradients (to ``kzz`` and ``kzx``) by matrix
-    products with the explicit :math:`L^{-1}`: one triangular solve of an identity in the
-    forward pass and none in the backward, where autograd through ``cholesky`` and
-    ``solve_triangular`` takes three batched triangular solves, which run at about a third
-    of a matrix product's speed on a CPU. The gradients are Murray's (2016) for a Cholesky
-    factor: :math:`\bar K_{ZX} = L^{-T} \bar A`, :math:`\bar L = -\mathrm{tril}(\bar
-    K_{ZX} A^T)`, :math:`\bar K_{ZZ} = \tfrac12 L^{-T} (\Phi + \Phi^T) L^{-1}` with
-    :math:`\Phi = \mathrm{tril}(L^T \bar L)`, its diagonal halved; checked against autograd
-    through ``cholesky`` and ``solve_triangular`` (tests)."""
+    products with the explicit :math:`L^{-1}` (:func:`_tril_inverse`) and no triangular
+    solve, where autograd through ``cholesky`` and ``solve_triangular`` takes three batched
+    triangular solves, which run at about a third of a matrix product's speed on a CPU.
+    The gradients: :math:`\bar K_{ZX} = L^{-T} \bar A`; and since :math:`dL = L\,\Phi(L^{-1}
+    dK_{ZZ} L^{-T})` (Murray 2016; :math:`\Phi` takes the lower triangle and halves the
+    diagonal, a self-adjoint map) and :math:`dA = -L^{-1} dL\, A`, :math:`\bar K_{ZZ} =
+    -L^{-T} \Phi(\bar A A^T) L^{-1}`, symmetrised: two M^3 products and one M^2 B, none of
+    them with L itself. Checked against autograd through ``cholesky`` and
+    ``solve_triangular`` (tests). Faster than that autograd at every size measured (one
+    thread, T = 6 outputs, forward and backward of A with the factor, 2026-12-18): M = 210 /
+    B = 256 13 ms against 21, 256 / 256 24 against 40, 500 / 256 109 against 118, 500 / 1024
+    189 against 265, 1000 / 256 559 against 653, 1000 / 1024 900 against 1,001, 2100 / 1024
+    7.1 s against 7.4 s; so the direct ELBO always whitens by it."""
 
     @staticmethod
     def forward(ctx: Any, kzz: torch.Tensor, kzx: torch.Tensor, chol: torch.Tensor
                 ) -> torch.Tensor:
         chol = chol.detach()
-        eye = torch.eye(chol.shape[-1], dtype=chol.dtype).expand_as(chol)
-        inv = torch.linalg.solve_triangular(chol, eye, upper=False)
+        inv = _tril_inverse(chol)
         a = inv @ kzx.to(chol.dtype)
-        ctx.save_for_backward(chol, inv, a)
+        ctx.save_for_backward(inv, a)
         ctx.dtypes = (kzz.dtype, kzx.dtype)
         return a.to(kzx.dtype)
 
     @staticmethod
     def backward(ctx: Any, grad_a: torch.Tensor
                  ) -> tuple[torch.Tensor, torch.Tensor, None]:
-        chol, inv, a = ctx.saved_tensors
+        inv, a = ctx.saved_tensors
         inv_t = inv.transpose(-1, -2)
-        grad_kzx = inv_t @ grad_a.to(inv.dtype)
-        grad_chol = -(grad_kzx @ a.transpose(-1, -2)).tril()
-        phi = (chol.transpose(-1, -2) @ grad_chol).tril()
+        grad_a = grad_a.to(inv.dtype)
+        grad_kzx = inv_t @ grad_a
+        phi = (grad_a @ a.transpose(-1, -2)).tril_()
         phi.diagonal(dim1=-2, dim2=-1).mul_(0.5)
         g = inv_t @ (phi + phi.transpose(-1, -2)) @ inv
-        return (0.5 * g).to(ctx.dtypes[0]), grad_kzx.to(ctx.dtypes[1]), None
+        return (-0.5 * g).to(ctx.dtypes[0]), grad_kzx.to(ctx.dtypes[1]), None
 
 
 def kmeans_inducing_points(
@@ -518,9 +619,9 @@ class MultitaskSVGP(gpytorch.models.ApproximateGP):
         if self.natural_gradient:
             opts: list[torch.optim.Optimizer] = [
                 gpytorch.optim.NGD(self.variational_parameters(), num_data=n, lr=ngd_lr),
-                torch.optim.Adam(self.hyperparameters(), lr=lr)]
+                adam(self.hyperparameters(), lr=lr)]
         else:
-            opts = [torch.optim.Adam(self.parameters(), lr=lr)]
+            opts = [adam(self.parameters(), lr=lr)]
         g = torch.Generator().manual_seed(seed)
         order, pos = torch.randperm(n, generator=g), 0
         trace: list[float] = []
@@ -551,8 +652,11 @@ class MultitaskSVGP(gpytorch.models.ApproximateGP):
         (:math:`A = L^{-1} K_{ZX}` with :math:`L L^T = K_{ZZ} + jI`; mean
         :math:`c + A^T m`, variance :math:`s + j - \lVert A \rVert^2 + \lVert S^{1/2 T}
         A \rVert^2`; the Gaussian expected log likelihood; :math:`KL(q(u) \Vert N(0, I))`)
-        without its lazy tensors and caches: the training step at 210 inducing points and
-        256 rows measured 44 ms against GPyTorch's 85 ms (one loaded core). The factor
+        without its lazy tensors and caches, the largest steps with their gradients written
+        out (:class:`_RBF`, :class:`_Whiten`, :class:`_Predictive`): the training step at
+        210 inducing points and 256 rows measured 44 ms against GPyTorch's 85 ms (one loaded
+        core), and with the written-out gradients and :func:`adam` 26-29 ms against 35-38
+        (three interleaved pairs, 2026-12-18). The factor
         :math:`L` is taken in float32 for a float32 model when that is accurate, i.e. the
         factorisation succeeds and its pivots span less than :data:`FAST_CHOLESKY_MAX_COND`
         squared (trained models measured 60-600), else in float64 as GPyTorch always does.
@@ -594,17 +698,10 @@ class MultitaskSVGP(gpytorch.models.ApproximateGP):
         zs, xs = z / ell, x.to(z.dtype).unsqueeze(0) / ell
         m_ind = z.shape[-2]
 
-        def rbf(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-            d2 = ((a * a).sum(-1, keepdim=True) - 2 * a @ b.transpose(-1, -2)
-                  + (b * b).sum(-1).unsqueeze(-2))
-            return scale[:, None, None] * torch.exp(-0.5 * d2.clamp_min(0))
-
-        kzz = rbf(zs, zs) + jitter * torch.eye(m_ind, dtype=z.dtype)
-        kzx = rbf(zs, xs)
-        by_inverse = _whiten_by_inverse(m_ind, x.shape[0])
+        kzz = _RBF.apply(zs, zs, scale) + jitter * torch.eye(m_ind, dtype=z.dtype)
+        kzx = _RBF.apply(zs, xs, scale)
         chol = None
-        # by_inverse: the factor's gradient is _Whiten's
-        with torch.no_grad() if by_inverse else contextlib.nullcontext():
+        with torch.no_grad():  # the factor's gradient is _Whiten's
             if z.dtype == torch.float32:
                 chol, info = torch.linalg.cholesky_ex(kzz)
                 d = chol.diagonal(dim1=-2, dim2=-1)
@@ -614,13 +711,10 @@ class MultitaskSVGP(gpytorch.models.ApproximateGP):
                     chol = None
             if chol is None:  # GPyTorch's own: float64, jitter raised until it factors
                 chol = psd_safe_cholesky(kzz.to(torch.float64))
-        if by_inverse:
-            a = _Whiten.apply(kzz, kzx, chol)
-        else:
-            a = torch.linalg.solve_triangular(chol, kzx.to(chol.dtype), upper=False).to(z.dtype)
-        mean = self.mean_module.constant[:, None] + (a * m[:, :, None]).sum(1)  # (T, B)
-        var = (scale[:, None] + jitter - a.square().sum(1)
-               + (s_half.transpose(-1, -2) @ a).square().sum(1))
+        a = _Whiten.apply(kzz, kzx, chol)
+        am, var_delta = _Predictive.apply(a, m, s_half)  # (T, B) each
+        mean = self.mean_module.constant[:, None] + am
+        var = scale[:, None] + jitter + var_delta
         noise = self.likelihood.task_noises  # (T,)
         r = y.to(z.dtype).T - mean
         loglik = (-0.5 * torch.log(2 * math.pi * noise)[:, None]

@@ -261,6 +261,10 @@ def _with_clock(csv: Path, out: Path, clock: str) -> Path:
     return out
 
 
+#: The ablation's variant with the ripple columns in the effort route's solve.
+RIPPLE_VARIANT = "as recorded, with ripple columns (harmonics 1-12 of 101 q, every joint)"
+
+
 def _masses(load: Path, unload: Path, load_c: Path, unload_c: Path, tmp: Path
             ) -> dict[str, dict[str, Any]]:
     """The four identifications the ablation compares: the pair without a reference (both
@@ -355,6 +359,14 @@ def _ablation() -> dict[str, Any]:
                 paths[k] = _import(csv, tmp / f"{k}_{clock}.parquet",
                                    "controller" if k.endswith("_c") else None)
             variants[label] = _masses(*(paths[k] for k in keys), tmp)
+        # the torque ripple locked to the motor angle (real_ur10e_gp.py measured it on J2-J6)
+        from torch_payload.usecases import identify as identify_mod
+
+        identify_mod.RIPPLE = True
+        try:
+            variants[RIPPLE_VARIANT] = _masses(*(base[k] for k in keys), tmp)
+        finally:
+            identify_mod.RIPPLE = False
         wall = time.perf_counter() - t0
     dts = np.concatenate([np.diff(np.loadtxt(p, delimiter=",", usecols=(0,)))
                           for p in sorted(SHARED.glob("*/*.csv"))])
@@ -475,7 +487,10 @@ def _ablation() -> dict[str, Any]:
         f"the clock variants move the pair's mass by at most {moved(clocks, pair_cases):.2f} "
         f"% and a half's by at most {moved(clocks, half_cases):.2f} %. Neither effect is "
         "drawn in the simulator's perturbed plant (`sim/plant.py`; its lag can be set, "
-        "`effort_delay_s`).",
+        "`effort_delay_s`). The torque ripple (`real_ur10e_gp.py`: 0.04-0.88 N m on J2-J6), "
+        "fitted by the ripple columns (`usecases.identify.RIPPLE`, off by default), moves "
+        f"the pair's mass by at most {moved([RIPPLE_VARIANT], pair_cases):.2f} % and a "
+        f"half's by at most {moved([RIPPLE_VARIANT], half_cases):.2f} %.",
     ]
     lines += ["", f"Ablation wall time {wall:.0f} s (imports, {len(SIM_UNITS)} simulations, "
               f"{len(delays) + 1 + len(SIM_UNITS)} lag estimates, {4 * len(variants)} "

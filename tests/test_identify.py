@@ -244,3 +244,54 @@ def test_coulomb_choice_is_the_smallest_plain_fit_residual() -> None:
     R2 = Qm[..., :40] @ R
     for a, b in zip(_weighted_passes(R, 40), _weighted_passes(R2, 40), strict=True):
         torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
+
+
+def test_effort_route_ripple_columns(recordings: dict[str, Path], tmp_path: Path,
+                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    """identify.RIPPLE: a torque ripple locked to the motor angle (the 6th harmonic of 101
+    q, 2 N m on J2 and 1 N m on J3, the same unit in both recordings) added to the
+    efforts is fitted as such by the ripple columns (its amplitude read back from them)
+    and leaves the mass where it was without the ripple; off, the ripple lands in the rest
+    of the fit."""
+    import math
+
+    from torch_payload.datasets import EFFORT_COLUMNS, write_dataset
+    from torch_payload.usecases import identify as identify_mod
+
+    amp, phase = {1: 2.0, 2: 1.0}, {1: 0.4, 2: -1.1}
+    paths = {}
+    for name in ("calibration", "cylinder"):
+        ds = read_dataset(recordings[name])
+        frame = ds.frame.copy()
+        for j, a in amp.items():
+            q = frame[f"q_{j + 1}"].to_numpy()
+            frame[EFFORT_COLUMNS[j]] += a * pd.Series(
+                [math.sin(6 * 101.0 * v + phase[j]) for v in q], index=frame.index)
+        paths[name] = tmp_path / f"{name}_ripple.parquet"
+        write_dataset(frame, ds.metadata, paths[name])
+
+    def run(path: dict[str, Path], ripple: bool) -> tuple[float, dict[str, float]]:
+        monkeypatch.setattr(identify_mod, "RIPPLE", ripple)
+        ident = identify_payload(path["cylinder"], calibration=path["calibration"],
+                                 source="effort", cutoff_hz=None)
+        err = ident.errors()
+        assert err is not None
+        res = ident.result
+        coef = dict(zip(res.extra_names, res.extra.tolist(), strict=True)) \
+            if res.extra is not None else {}
+        return err["mass_error_pct"], coef
+
+    base, _ = run(recordings, False)
+    off, off_coef = run(paths, False)
+    on, coef = run(paths, True)
+    assert not any(k.startswith("ripple_") for k in off_coef)
+    for j, a in amp.items():
+        got = math.hypot(coef[f"ripple_sin6_{j + 1}"], coef[f"ripple_cos6_{j + 1}"])
+        assert got == pytest.approx(a, rel=0.05), (j, got)
+        assert math.atan2(coef[f"ripple_cos6_{j + 1}"], coef[f"ripple_sin6_{j + 1}"]) \
+            == pytest.approx(phase[j], abs=0.05)
+    others = [abs(v) for k, v in coef.items() if k.startswith("ripple_")
+              and not k.startswith(("ripple_sin6_2", "ripple_cos6_2", "ripple_sin6_3",
+                                    "ripple_cos6_3"))]
+    assert max(others) < 0.2  # the nominal simulation's own residual: up to 0.13 N m
+    assert abs(on - base) < 0.25 * abs(off - base) + 0.05, (base, off, on)

@@ -1409,6 +1409,13 @@ DEFAULT_GAIN_STD: float = 0.10
 #: (:mod:`torch_payload.usecases.drive_gains`), where it matters most.
 LOAD_FRICTION: bool = False
 LOAD_FRICTION_VELOCITY: float = 0.02
+#: Model a torque ripple locked to the motor angle in the payload's solve: a_jh sin(h G q_j)
+#: + b_jh cos(h G q_j) per joint, shared by the recordings, at the harmonics and gear ratio
+#: of the calibrated prior's ``ripple`` term (:data:`torch_payload.models.prior.
+#: RIPPLE_HARMONICS`, :data:`~torch_payload.models.prior.RIPPLE_GEAR_RATIO`). Off: on the
+#: real UR10e the ripple is 0.04-0.88 N m (J2-J6) and these columns moved the mass by the
+#: amounts ``benchmarks/real_ur10e.py``'s ablation gives (its "ripple" row).
+RIPPLE: bool = False
 #: A gain whose reference estimate is more uncertain than this (relative std) is not
 #: applied: the joint keeps its constant and the uncalibrated gains' std.
 GAIN_MAX_STD: float = 0.05
@@ -1416,6 +1423,15 @@ GAIN_MAX_STD: float = 0.05
 #: mass explains at least this fraction of the joint's recorded effort (rms): elsewhere the
 #: gain trades off against the joint's friction and link terms and the data cannot tell.
 GAIN_MIN_MASS_SHARE: float = 0.2
+
+
+def _ripple_frequencies() -> tuple[tuple[int, ...], torch.Tensor]:
+    """The harmonics h and h G [1/rad] of :data:`RIPPLE`'s columns (imported here: the GP
+    models' module is not loaded by an identify that does not ask for them)."""
+    from torch_payload.models.prior import RIPPLE_GEAR_RATIO, RIPPLE_HARMONICS
+
+    return RIPPLE_HARMONICS, RIPPLE_GEAR_RATIO * torch.tensor(RIPPLE_HARMONICS,
+                                                              dtype=torch.float64)
 
 
 @dataclass
@@ -1616,13 +1632,18 @@ def _effort_solve(dyn: RobotDynamics, recordings: list[_EffortRecording], method
              for g in range(n_groups) for j in range(6) for kind in ("viscous", "coulomb")]
     if LOAD_FRICTION:
         names += [f"load_coulomb_{j + 1}" for j in range(6)]
+    harmonics, ripple_w = _ripple_frequencies() if RIPPLE else ((), torch.zeros(0))
+    n_h = len(harmonics)
+    names += [f"ripple_{kind}{h}_{j + 1}" for j in range(6) for h in harmonics
+              for kind in ("sin", "cos")]
     if ref is not None:
         names += [f"reference_{n}" for n in PHI_NAMES[1:]]
     names += [f"gain_correction_{j + 1}" for j in gain_joints]
     first = 10 + len(names)
     fric0 = 10  # friction group g's 12 columns start at fric0 + 12 g
     load0 = fric0 + 12 * n_groups
-    ref0 = load0 + (6 if LOAD_FRICTION else 0)
+    rip0 = load0 + (6 if LOAD_FRICTION else 0)
+    ref0 = rip0 + 12 * n_h  # 2 n_h columns per joint
     gain0 = ref0 + (9 if ref is not None else 0)
     # numpy's allocations (huge pages for large arrays: torch's fault in a large array
     # page by page, which on a virtual machine costs as much as filling it)
@@ -1650,6 +1671,11 @@ def _effort_solve(dyn: RobotDynamics, recordings: list[_EffortRecording], method
             s_ = r.sig
             lf = s_.filter_rows(torch.tanh(s_.qd / LOAD_FRICTION_VELOCITY) * s_.effort.abs())
             blk[..., load0:load0 + 6] = torch.diag_embed(lf)
+        if n_h:
+            ang = r.sig.q[..., None] * ripple_w.to(r.sig.q.dtype)  # (n, 6, n_h)
+            rip = r.sig.filter_rows(torch.stack((ang.sin(), ang.cos()), -1).flatten(-2))
+            for j in range(6):
+                blk[:, j, rip0 + 2 * n_h * j:rip0 + 2 * n_h * (j + 1)] = rip[:, j]
         if r.payload == "reference":
             blk[..., ref0:ref0 + 9] = Yp[..., 1:]
         for k, j in enumerate(gain_joints):

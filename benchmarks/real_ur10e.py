@@ -490,7 +490,10 @@ def _ablation() -> dict[str, Any]:
         "`effort_delay_s`). The torque ripple (`real_ur10e_gp.py`: 0.04-0.88 N m on J2-J6), "
         "fitted by the ripple columns (`usecases.identify.RIPPLE`, off by default), moves "
         f"the pair's mass by at most {moved([RIPPLE_VARIANT], pair_cases):.2f} % and a "
-        f"half's by at most {moved([RIPPLE_VARIANT], half_cases):.2f} %.",
+        f"half's by at most {moved([RIPPLE_VARIANT], half_cases):.2f} %: the halves' +-2 % "
+        "is not the ripple. (Its residual column is in-sample, with 144 more unknowns; on "
+        "runs they never saw, the same harmonics in the calibrated physics took 0.01-0.05 N "
+        "m off J2-J6, `real_ur10e_gp.py`.)",
     ]
     lines += ["", f"Ablation wall time {wall:.0f} s (imports, {len(SIM_UNITS)} simulations, "
               f"{len(delays) + 1 + len(SIM_UNITS)} lag estimates, {4 * len(variants)} "

@@ -270,10 +270,10 @@ def test_effort_route_ripple_columns(recordings: dict[str, Path], tmp_path: Path
         paths[name] = tmp_path / f"{name}_ripple.parquet"
         write_dataset(frame, ds.metadata, paths[name])
 
-    def run(path: dict[str, Path], ripple: bool) -> tuple[float, dict[str, float]]:
+    def run(path: dict[str, Path], ripple: bool, **kw: object) -> tuple[float, dict[str, float]]:
         monkeypatch.setattr(identify_mod, "RIPPLE", ripple)
         ident = identify_payload(path["cylinder"], calibration=path["calibration"],
-                                 source="effort", cutoff_hz=None)
+                                 source="effort", cutoff_hz=None, **kw)  # type: ignore[arg-type]
         err = ident.errors()
         assert err is not None
         res = ident.result

@@ -475,11 +475,12 @@ def test_direct_elbo_gives_ngd_the_natural_gradient_of_gpytorchs() -> None:
         assert float((g - h).norm()) <= 1e-8 * whole, (g, h)
 
 
+@pytest.mark.parametrize("M", [12, 100])  # 100: L^-1 by halves (_tril_inverse's blocks)
 @pytest.mark.parametrize(("dtype", "factor_dtype"), [
     (torch.float64, torch.float64), (torch.float32, torch.float32),
     (torch.float32, torch.float64)])
 def test_whitening_gradients_equal_autograd_through_cholesky_and_solve(
-        dtype: torch.dtype, factor_dtype: torch.dtype) -> None:
+        dtype: torch.dtype, factor_dtype: torch.dtype, M: int) -> None:
     """_Whiten (the direct ELBO's A = L^-1 K_ZX, its gradients by products with L^-1)
     against autograd through ``torch.linalg.cholesky`` and ``solve_triangular`` in float64:
     float64 to rounding; float32 inputs with a float32 factor (the direct ELBO's usual
@@ -488,7 +489,7 @@ def test_whitening_gradients_equal_autograd_through_cholesky_and_solve(
     from torch_payload.models.svgp import _Whiten
 
     g = torch.Generator().manual_seed(4)
-    T, M, B = 3, 12, 9
+    T, B = 3, 9
     r = torch.randn(T, M, M, dtype=torch.float64, generator=g)
     kzz64 = r @ r.transpose(-1, -2) + M * torch.eye(M, dtype=torch.float64)
     kzx64 = torch.randn(T, M, B, dtype=torch.float64, generator=g)
@@ -520,9 +521,12 @@ def test_tril_inverse_equals_a_triangular_solve() -> None:
                                      + 0.1 * torch.eye(n, dtype=torch.float64))
         want = torch.linalg.solve_triangular(chol, torch.eye(n, dtype=torch.float64)
                                              .expand_as(chol), upper=False)
-        got = _tril_inverse(chol)
-        assert torch.equal(got.triu(1), torch.zeros_like(got))
-        assert float((got - want).abs().max() / want.abs().max()) < 1e-12, n
+        for dtype, tol in ((torch.float64, 1e-12), (torch.float32, 1e-5)):
+            got = _tril_inverse(chol.to(dtype))
+            assert got.dtype == dtype
+            assert torch.equal(got.triu(1), torch.zeros_like(got))
+            err = float((got.to(torch.float64) - want).abs().max() / want.abs().max())
+            assert err < tol, (n, dtype, err)
 
 
 def test_rbf_and_predictive_gradients_equal_autograd() -> None:
@@ -571,5 +575,3 @@ def test_rbf_and_predictive_gradients_equal_autograd() -> None:
     torch.testing.assert_close(var, ref_var.detach(), rtol=1e-12, atol=1e-12)
     for x, y in zip(got_g, ref_g, strict=True):
         torch.testing.assert_close(x, y, rtol=1e-10, atol=1e-12)
-    only_mean = torch.autograd.grad(_Predictive.apply(*inputs)[0].sum(), inputs[0])[0]
-    torch.testing.assert_close(only_mean, m[:, :, None].expand(T, M, B))

@@ -95,13 +95,14 @@ def _tril_inverse(chol: torch.Tensor) -> torch.Tensor:
     :math:`\begin{pmatrix} A & 0 \\ C & D \end{pmatrix}^{-1} = \begin{pmatrix} A^{-1} & 0
     \\ -D^{-1} C A^{-1} & D^{-1} \end{pmatrix}`, recursively, blocks of at most
     :data:`_TRIL_INVERSE_BLOCK` by a triangular solve of an identity. A solve of the whole
-    identity costs M^3 multiply-adds (the solver does not know its right-hand side is
-    triangular); the halves cost about M^3 / 3, in matrix products. Measured (one thread,
+    identity costs about M^3 / 2 multiply-adds (the solver does not know its right-hand
+    side is triangular); the halves about M^3 / 3, in matrix products, which run faster
+    than the solver. Measured (one thread,
     6 x 210 x 210, float32): 1.7 ms against 3.3 ms, the same rounding error (1.7e-7
     against 1.5e-7 of the largest entry, against float64)."""
     n = chol.shape[-1]
     if n <= _TRIL_INVERSE_BLOCK:
-        eye = torch.eye(n, dtype=chol.dtype).expand_as(chol)
+        eye = torch.eye(n, dtype=chol.dtype, device=chol.device).expand_as(chol)
         return torch.linalg.solve_triangular(chol, eye, upper=False)
     h = n // 2
     a_inv = _tril_inverse(chol[..., :h, :h])
@@ -174,13 +175,10 @@ class _Predictive(torch.autograd.Function):
         return mean, var
 
     @staticmethod
-    def backward(ctx: Any, grad_mean: torch.Tensor | None, grad_var: torch.Tensor | None
+    def backward(ctx: Any, grad_mean: torch.Tensor, grad_var: torch.Tensor
                  ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        # (an output that the loss does not use gets zeros: autograd materialises them)
         a, m, s_half, v = ctx.saved_tensors
-        if grad_mean is None:
-            grad_mean = a.new_zeros(a.shape[0], a.shape[-1])
-        if grad_var is None:
-            grad_var = a.new_zeros(a.shape[0], a.shape[-1])
         gv = grad_var.unsqueeze(-2)
         grad_v = (v * gv).mul_(2.0)
         outer = m.unsqueeze(-1) * grad_mean.unsqueeze(-2)
@@ -191,22 +189,23 @@ class _Predictive(torch.autograd.Function):
 
 
 class _Whiten(torch.autograd.Function):
-    r""":math:`A = L^{-1} K_{ZX}`, ``(T, M, B)``, of ``kzz: (T, M, M)``, ``kzx: (T, M, B)``
-    and the factor ``chol`` (:math:`L L^T = K_{ZZ}`, computed by the caller, its dtype the
-    one the product is formed in), with both gradients (to ``kzz`` and ``kzx``) by matrix
-    products with the explicit :math:`L^{-1}` (:func:`_tril_inverse`) and no triangular
-    solve, where autograd through ``cholesky`` and ``solve_triangular`` takes three batched
-    triangular solves, which run at about a third of a matrix product's speed on a CPU.
-    The gradients: :math:`\bar K_{ZX} = L^{-T} \bar A`; and since :math:`dL = L\,\Phi(L^{-1}
-    dK_{ZZ} L^{-T})` (Murray 2016; :math:`\Phi` takes the lower triangle and halves the
-    diagonal, a self-adjoint map) and :math:`dA = -L^{-1} dL\, A`, :math:`\bar K_{ZZ} =
-    -L^{-T} \Phi(\bar A A^T) L^{-1}`, symmetrised: two M^3 products and one M^2 B, none of
-    them with L itself. Checked against autograd through ``cholesky`` and
-    ``solve_triangular`` (tests). Faster than that autograd at every size measured (one
-    thread, T = 6 outputs, forward and backward of A with the factor, 2026-12-18): M = 210 /
-    B = 256 13 ms against 21, 256 / 256 24 against 40, 500 / 256 109 against 118, 500 / 1024
-    189 against 265, 1000 / 256 559 against 653, 1000 / 1024 900 against 1,001, 2100 / 1024
-    7.1 s against 7.4 s; so the direct ELBO always whitens by it."""
+    r""":math:`A = L^{-1} K_{ZX}`, ``(T, M, B)``, of ``kzz: (T, M, M)``, ``kzx: (T, M, B)`` and the
+    factor ``chol`` (:math:`L L^T = K_{ZZ}`, computed by the caller, its dtype the one the
+    product is formed in), with both gradients (to ``kzz`` and ``kzx``) by matrix products
+    with the explicit :math:`L^{-1}` (:func:`_tril_inverse`) and no triangular solve, where
+    autograd through ``cholesky`` and ``solve_triangular`` takes three batched triangular
+    solves, which run at about a third of a matrix product's speed on a CPU. The gradients:
+    :math:`\bar K_{ZX} = L^{-T} \bar A`; and since :math:`dL = L\,\Phi(L^{-1} dK_{ZZ}
+    L^{-T})` (Murray 2016; :math:`\Phi` takes the lower triangle and halves the diagonal, a
+    self-adjoint map) and :math:`dA = -L^{-1} dL\, A`, :math:`\bar K_{ZZ} = -L^{-T}
+    \Phi(\bar A A^T) L^{-1}`, symmetrised: two M^3 products and one M^2 B (two M^2 B in all,
+    with :math:`\bar K_{ZX}`'s), none of them with L itself. Checked against autograd
+    through ``cholesky`` and ``solve_triangular`` (tests). Faster than that autograd at
+    every size measured (one thread, T = 6 outputs, forward and backward of A with the
+    factor, 2026-12-18): M = 210 / B = 256 13 ms against 21, 256 / 256 24 against 40, 500 /
+    256 109 against 118, 500 / 1024 189 against 265, 1000 / 256 559 against 653, 1000 / 1024
+    900 against 1,001, 2100 / 1024 7.1 s against 7.4 s; so the direct ELBO always whitens by
+    it."""
 
     @staticmethod
     def forward(ctx: Any, kzz: torch.Tensor, kzx: torch.Tensor, chol: torch.Tensor
@@ -220,15 +219,18 @@ class _Whiten(torch.autograd.Function):
 
     @staticmethod
     def backward(ctx: Any, grad_a: torch.Tensor
-                 ) -> tuple[torch.Tensor, torch.Tensor, None]:
+                 ) -> tuple[torch.Tensor | None, torch.Tensor, None]:
         inv, a = ctx.saved_tensors
         inv_t = inv.transpose(-1, -2)
         grad_a = grad_a.to(inv.dtype)
         grad_kzx = inv_t @ grad_a
-        phi = (grad_a @ a.transpose(-1, -2)).tril_()
-        phi.diagonal(dim1=-2, dim2=-1).mul_(0.5)
-        g = inv_t @ (phi + phi.transpose(-1, -2)) @ inv
-        return (-0.5 * g).to(ctx.dtypes[0]), grad_kzx.to(ctx.dtypes[1]), None
+        grad_kzz = None
+        if ctx.needs_input_grad[0]:
+            phi = (grad_a @ a.transpose(-1, -2)).tril_()
+            phi.diagonal(dim1=-2, dim2=-1).mul_(0.5)
+            g = inv_t @ (phi + phi.transpose(-1, -2)) @ inv
+            grad_kzz = (-0.5 * g).to(ctx.dtypes[0])
+        return grad_kzz, grad_kzx.to(ctx.dtypes[1]), None
 
 
 def kmeans_inducing_points(
@@ -698,7 +700,8 @@ class MultitaskSVGP(gpytorch.models.ApproximateGP):
         zs, xs = z / ell, x.to(z.dtype).unsqueeze(0) / ell
         m_ind = z.shape[-2]
 
-        kzz = _RBF.apply(zs, zs, scale) + jitter * torch.eye(m_ind, dtype=z.dtype)
+        kzz = _RBF.apply(zs, zs, scale) + jitter * torch.eye(m_ind, dtype=z.dtype,
+                                                              device=z.device)
         kzx = _RBF.apply(zs, xs, scale)
         chol = None
         with torch.no_grad():  # the factor's gradient is _Whiten's

@@ -1414,7 +1414,9 @@ LOAD_FRICTION_VELOCITY: float = 0.02
 #: of the calibrated prior's ``ripple`` term (:data:`torch_payload.models.prior.
 #: RIPPLE_HARMONICS`, :data:`~torch_payload.models.prior.RIPPLE_GEAR_RATIO`). Off: on the
 #: real UR10e the ripple is 0.04-0.88 N m (J2-J6) and these columns moved the mass by the
-#: amounts ``benchmarks/real_ur10e.py``'s ablation gives (its "ripple" row).
+#: amounts ``benchmarks/real_ur10e.py``'s ablation gives (its "ripple" row). A joint that
+#: moves much less than 2 pi / 101 rad in every recording makes its columns nearly constant
+#: and collinear (an ill-conditioned solve).
 RIPPLE: bool = False
 #: A gain whose reference estimate is more uncertain than this (relative std) is not
 #: applied: the joint keeps its constant and the uncalibrated gains' std.
@@ -1645,6 +1647,7 @@ def _effort_solve(dyn: RobotDynamics, recordings: list[_EffortRecording], method
     rip0 = load0 + (6 if LOAD_FRICTION else 0)
     ref0 = rip0 + 12 * n_h  # 2 n_h columns per joint
     gain0 = ref0 + (9 if ref is not None else 0)
+    assert gain0 + len(gain_joints) == first  # the column blocks follow the names' order
     # numpy's allocations (huge pages for large arrays: torch's fault in a large array
     # page by page, which on a virtual machine costs as much as filling it)
     Y = torch.from_numpy(np.zeros((n_tot, 6, first + n_links), dtype=_np_dtype(dt)))

@@ -252,7 +252,8 @@ def test_effort_route_ripple_columns(recordings: dict[str, Path], tmp_path: Path
     q, 2 N m on J2 and 1 N m on J3, the same unit in both recordings) added to the
     efforts is fitted as such by the ripple columns (its amplitude read back from them)
     and leaves the mass where it was without the ripple; off, the ripple lands in the rest
-    of the fit."""
+    of the fit. With a reference recording the ripple columns also enter the drive gains'
+    calibration on the reference pair."""
     import math
 
     from torch_payload.datasets import EFFORT_COLUMNS, write_dataset
@@ -260,7 +261,7 @@ def test_effort_route_ripple_columns(recordings: dict[str, Path], tmp_path: Path
 
     amp, phase = {1: 2.0, 2: 1.0}, {1: 0.4, 2: -1.1}
     paths = {}
-    for name in ("calibration", "cylinder"):
+    for name in ("calibration", "cylinder", "box"):
         ds = read_dataset(recordings[name])
         frame = ds.frame.copy()
         for j, a in amp.items():
@@ -295,3 +296,16 @@ def test_effort_route_ripple_columns(recordings: dict[str, Path], tmp_path: Path
                                     "ripple_cos6_3"))]
     assert max(others) < 0.2  # the nominal simulation's own residual: up to 0.13 N m
     assert abs(on - base) < 0.25 * abs(off - base) + 0.05, (base, off, on)
+    # with a reference (the box, 1.2 kg, the same motion as its robot-alone recording): the
+    # two runs track the motion mrad apart, a radian of the 6th harmonic's phase, so the
+    # ripple does not cancel in their difference and biases the drive gains unless their
+    # calibration fits it too (6.2 % off without the columns, 0.1 % with them, measured)
+    ref = {"reference_mass": 1.2}
+    base, _ = run(recordings, False, reference=recordings["box"], **ref)
+    off, _ = run(paths, False, reference=paths["box"], **ref)
+    on, coef = run(paths, True, reference=paths["box"], **ref)
+    assert abs(off - base) > 1.0
+    assert abs(on - base) < 0.25 * abs(off - base), (base, off, on)
+    for j, a in amp.items():
+        got = math.hypot(coef[f"ripple_sin6_{j + 1}"], coef[f"ripple_cos6_{j + 1}"])
+        assert got == pytest.approx(a, rel=0.05), (j, got)

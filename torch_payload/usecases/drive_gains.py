@@ -131,9 +131,14 @@ def align_pair(a: Dataset, b: Dataset) -> list[_Match]:
 
 
 def paired_gains(dyn: Any, reference: Dataset, robot_alone: Dataset, reference_mass: float,
-                 *, cutoff_hz: float | None, min_mass_share: float) -> PairedGains | None:
+                 *, cutoff_hz: float | None, min_mass_share: float,
+                 ripple_frequencies: np.ndarray | None = None) -> PairedGains | None:
     """Gain scales from a loaded / unloaded pair of the same motion, or None when the two
     recordings are not the same motion (:data:`PAIR_MAX_RMS_RAD`).
+
+    ``ripple_frequencies`` (w [1/rad], ``usecases.identify.RIPPLE``): the difference of a
+    torque ripple a sin(w q_j) + b cos(w q_j) at the two runs' angles is fitted beside the
+    gains (per joint, shared by the runs).
 
     Joints where the known mass's weight explains less than ``min_mass_share`` of the
     difference's rms keep their constants (gravity does not load them through the mass).
@@ -197,6 +202,14 @@ def paired_gains(dyn: Any, reference: Dataset, robot_alone: Dataset, reference_m
             if LOAD_FRICTION:
                 fr[:, j, 3 * j + 2] = sa * np.abs(e_a[:, j]) - sb * np.abs(e_b[:, j])
         cols = np.concatenate((Yp, fr), -1)
+        if ripple_frequencies is not None and len(ripple_frequencies):
+            w = np.asarray(ripple_frequencies, dtype=np.float64)
+            rip = np.zeros((n, 6, 12 * len(w)))
+            for j in range(6):
+                a_, b_ = q[:, j, None] * w, q_b[:, j, None] * w
+                d = np.stack((np.sin(a_) - np.sin(b_), np.cos(a_) - np.cos(b_)), -1)
+                rip[:, j, 2 * len(w) * j:2 * len(w) * (j + 1)] = d.reshape(n, -1)
+            cols = np.concatenate((cols, rip), -1)
         y = de
         if cutoff_hz is not None:
             cols = lowpass(cols, rate, cutoff_hz)

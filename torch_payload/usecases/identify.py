@@ -482,7 +482,9 @@ def identify_payload(
             alone = cal if ref_cal is None else ref_cal
             assert alone is not None  # the effort source needs a calibration
             paired = paired_gains(dyn, ref_ds, alone, float(reference_mass or 0.0),
-                                  cutoff_hz=cutoff_hz, min_mass_share=GAIN_MIN_MASS_SHARE)
+                                  cutoff_hz=cutoff_hz, min_mass_share=GAIN_MIN_MASS_SHARE,
+                                  ripple_frequencies=(_ripple_frequencies()[1].numpy()
+                                                      if RIPPLE else None))
             if paired is not None:
                 calibrated = paired.to_dict()
                 notes.append(
@@ -1414,7 +1416,10 @@ LOAD_FRICTION_VELOCITY: float = 0.02
 #: of the calibrated prior's ``ripple`` term (:data:`torch_payload.models.prior.
 #: RIPPLE_HARMONICS`, :data:`~torch_payload.models.prior.RIPPLE_GEAR_RATIO`). Off: on the
 #: real UR10e the ripple is 0.04-0.88 N m (J2-J6) and these columns moved the mass by the
-#: amounts ``benchmarks/real_ur10e.py``'s ablation gives (its "ripple" row). A joint that
+#: amounts ``benchmarks/real_ur10e.py``'s ablation gives (its "ripple" row). Also in the
+#: reference pair's gain calibration (:func:`~torch_payload.usecases.drive_gains.
+#: paired_gains`): two runs of one motion track it mrad apart, which at 606 rad^-1 (the 6th
+#: harmonic) is a radian of the ripple's phase, so their difference does not cancel it. A joint that
 #: moves much less than 2 pi / 101 rad in every recording makes its columns nearly constant
 #: and collinear (an ill-conditioned solve).
 RIPPLE: bool = False

@@ -23,10 +23,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import update_readme, write_result
 
 from torch_payload.sim import GenerationConfig, generate_dataset
+from torch_payload.usecases import identify as identify_mod
 from torch_payload.usecases.identify import identify_payload
 
 PAYLOAD_KG = 1.2
 REFERENCE_KG = 2.0
+#: The case with the ripple columns in the solve and in the reference pair's gain fit.
+RIPPLE_CASE = "reference pair, ripple columns"
 
 
 def main() -> int:
@@ -46,10 +49,11 @@ def main() -> int:
                     dataset="excitation", trajectories=1, seed=seed, payload=payload,
                     noise="realistic", excitation_duration=20.0, plant="perturbed",
                     plant_seed=unit), paths[name], progress=False)
-            for label, kw in (("no reference", {}),
-                              ("reference pair", {"reference": paths["ref"],
-                                                  "reference_mass": REFERENCE_KG,
-                                                  "reference_calibration": paths["refcal"]})):
+            pair = {"reference": paths["ref"], "reference_mass": REFERENCE_KG,
+                    "reference_calibration": paths["refcal"]}
+            for label, kw in (("no reference", {}), ("reference pair", pair),
+                              (RIPPLE_CASE, pair)):
+                identify_mod.RIPPLE = label == RIPPLE_CASE
                 refused = None
                 try:
                     r = identify_payload(paths["pay"], calibration=paths["cal"],
@@ -67,14 +71,18 @@ def main() -> int:
                              "com_error_mm": err.get("com_error_mm"),
                              "gains": r.calibrated.get("scale", {}), "refused": refused})
                 print(rows[-1])
+            identify_mod.RIPPLE = False
     write_result("perturbed_reference", {"rows": rows})
     lines = ["## Perturbed units before and after the drive-gain fix (`perturbed_reference.py`)",
              "",
              "Effort route, 1.2 kg box, 20 s excitations, realistic noise, perturbed units "
              f"1-{args.units} (gains +-17 %, load-dependent friction, links, Stribeck, "
              "ripple). *No reference*: the given constants' 10 % uncertainty in the std; "
-             "*reference pair*: gains from a loaded (2 kg) / unloaded pair of one motion. "
-             "Targets: mass < 3 %, com < 10 mm, |z| < 3.", "",
+             "*reference pair*: gains from a loaded (2 kg) / unloaded pair of one motion; "
+             f"*{RIPPLE_CASE}*: the same with the ripple columns (`usecases.identify.RIPPLE`, "
+             "harmonics 1-12 of 101 q) in the payload's solve and the pair's gain fit (the "
+             "unit's ripple is at the 6th harmonic). Targets: mass < 3 %, com < 10 mm, "
+             "|z| < 3.", "",
              "| unit | case | mass error | std kg | z | com error mm | gains (true/recorded) |",
              "|---|---|---|---|---|---|---|"]
     for r in rows:
@@ -84,7 +92,7 @@ def main() -> int:
         lines.append(f"| {r['unit']} | {case} | {r['mass_error_pct']:+.2f} % | "
                      f"{r['mass_std']:.4f} | {r['z']:+.2f} | {r['com_error_mm']:.1f} | "
                      f"{gains} |")
-    for case in ("no reference", "reference pair"):
+    for case in ("no reference", "reference pair", RIPPLE_CASE):
         sel = [r for r in rows if r["case"] == case]
         lines.append("")
         lines.append(f"{case}: worst mass error {max(abs(r['mass_error_pct']) for r in sel):.2f} "

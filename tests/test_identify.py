@@ -277,6 +277,7 @@ def test_effort_route_ripple_columns(recordings: dict[str, Path], tmp_path: Path
                                  source="effort", cutoff_hz=None, **kw)  # type: ignore[arg-type]
         err = ident.errors()
         assert err is not None
+        assert any("torque ripple" in n for n in ident.notes) == ripple
         res = ident.result
         coef = dict(zip(res.extra_names, res.extra.tolist(), strict=True)) \
             if res.extra is not None else {}

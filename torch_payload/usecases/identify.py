@@ -534,6 +534,9 @@ def identify_payload(
                      "smoothing with the smallest residual)"
                      + (" and corrections to the links' identifiable inertial parameters"
                         if calibrate_links else "")
+                     + (", a torque ripple at harmonics "
+                        f"{_ripple_frequencies()[0][0]}-{_ripple_frequencies()[0][-1]} of the "
+                        "motor angle (RIPPLE)" if RIPPLE else "")
                      + " identified from the calibration and payload recordings together")
         if calibrated.get("calibrated_joints"):
             scales = ", ".join(f"J{j} {v:.4f}" for j, v in calibrated["scale"].items())

@@ -32,7 +32,7 @@ import torch
 
 from torch_payload.datasets import EFFORT_COLUMNS, Q_COLUMNS, QD_COLUMNS, Dataset
 
-__all__ = ["PAIR_MAX_RMS_RAD", "PairedGains", "align_pair", "paired_gains"]
+__all__ = ["PAIR_MAX_RMS_RAD", "PairedGains", "align_pair", "paired_gains", "ripple_columns"]
 
 #: Two recordings are the same motion when, aligned, their joint angles differ by less
 #: than this rms [rad]: a planned motion executed twice differs by its tracking error
@@ -130,6 +130,19 @@ def align_pair(a: Dataset, b: Dataset) -> list[_Match]:
     return out
 
 
+def ripple_columns(q: np.ndarray, frequencies: np.ndarray) -> np.ndarray:
+    """The regressor of a torque ripple locked to the joint angles, ``(n, 6, 12 H)`` for
+    ``q: (n, 6)`` and the H spatial frequencies w [1/rad]: joint j's rows hold sin(w q_j)
+    and cos(w q_j), per frequency in turn, in its own 2 H columns (the others zero)."""
+    w = np.asarray(frequencies, dtype=np.float64)
+    ang = q[:, :, None] * w  # (n, 6, H)
+    per_joint = np.stack((np.sin(ang), np.cos(ang)), -1).reshape(len(q), 6, -1)
+    out = np.zeros((len(q), 6, 6 * per_joint.shape[-1]))
+    for j in range(6):
+        out[:, j, per_joint.shape[-1] * j:per_joint.shape[-1] * (j + 1)] = per_joint[:, j]
+    return out
+
+
 def paired_gains(dyn: Any, reference: Dataset, robot_alone: Dataset, reference_mass: float,
                  *, cutoff_hz: float | None, min_mass_share: float,
                  ripple_frequencies: np.ndarray | None = None) -> PairedGains | None:
@@ -203,13 +216,8 @@ def paired_gains(dyn: Any, reference: Dataset, robot_alone: Dataset, reference_m
                 fr[:, j, 3 * j + 2] = sa * np.abs(e_a[:, j]) - sb * np.abs(e_b[:, j])
         cols = np.concatenate((Yp, fr), -1)
         if ripple_frequencies is not None and len(ripple_frequencies):
-            w = np.asarray(ripple_frequencies, dtype=np.float64)
-            rip = np.zeros((n, 6, 12 * len(w)))
-            for j in range(6):
-                a_, b_ = q[:, j, None] * w, q_b[:, j, None] * w
-                d = np.stack((np.sin(a_) - np.sin(b_), np.cos(a_) - np.cos(b_)), -1)
-                rip[:, j, 2 * len(w) * j:2 * len(w) * (j + 1)] = d.reshape(n, -1)
-            cols = np.concatenate((cols, rip), -1)
+            cols = np.concatenate((cols, ripple_columns(q, ripple_frequencies)
+                                   - ripple_columns(q_b, ripple_frequencies)), -1)
         y = de
         if cutoff_hz is not None:
             cols = lowpass(cols, rate, cutoff_hz)

@@ -1686,10 +1686,10 @@ def _effort_solve(dyn: RobotDynamics, recordings: list[_EffortRecording], method
             lf = s_.filter_rows(torch.tanh(s_.qd / LOAD_FRICTION_VELOCITY) * s_.effort.abs())
             blk[..., load0:load0 + 6] = torch.diag_embed(lf)
         if n_h:
-            ang = r.sig.q[..., None] * ripple_w.to(r.sig.q.dtype)  # (n, 6, n_h)
-            rip = r.sig.filter_rows(torch.stack((ang.sin(), ang.cos()), -1).flatten(-2))
-            for j in range(6):
-                blk[:, j, rip0 + 2 * n_h * j:rip0 + 2 * n_h * (j + 1)] = rip[:, j]
+            from torch_payload.usecases.drive_gains import ripple_columns
+
+            rip = ripple_columns(r.sig.q.numpy(), ripple_w.numpy())
+            blk[..., rip0:rip0 + 12 * n_h] = r.sig.filter_rows(torch.from_numpy(rip))
         if r.payload == "reference":
             blk[..., ref0:ref0 + 9] = Yp[..., 1:]
         for k, j in enumerate(gain_joints):

@@ -81,8 +81,8 @@ def main() -> int:
              "*reference pair*: gains from a loaded (2 kg) / unloaded pair of one motion; "
              f"*{RIPPLE_CASE}*: the same with the ripple columns (`usecases.identify.RIPPLE`, "
              "harmonics 1-12 of 101 q) in the payload's solve and the pair's gain fit (the "
-             "unit's ripple is at the 6th harmonic). Targets: mass < 3 %, com < 10 mm, "
-             "|z| < 3.", "",
+             "unit's ripple: per joint two of the harmonics 1, 2, 8, 10, 12, the real "
+             "UR10e's spectrum). Targets: mass < 3 %, com < 10 mm, |z| < 3.", "",
              "| unit | case | mass error | std kg | z | com error mm | gains (true/recorded) |",
              "|---|---|---|---|---|---|---|"]
     for r in rows:

@@ -586,14 +586,14 @@ def test_calibrate_refuses_unknown_terms() -> None:
 
 
 def test_calibrate_ripple_finds_the_simulated_units_torque_ripple(tmp_path: Path) -> None:
-    """Oracle: MuJoCo's perturbed unit with its torque ripple (``sim.plant``: a fraction of
-    the rated torque at the 6th harmonic of the motor angle, 101 q, acting on the joint and
-    not seen in the current, so the recorded effort carries minus it) and its friction;
-    its other effects left out. With ``ripple`` the calibration finds each shoulder and
-    elbow joint's amplitude and phase (the unit's metadata) and predicts an unseen
-    trajectory better; without it the ripple stays in the residual."""
+    """Oracle: MuJoCo's perturbed unit with its torque ripple (``sim.plant``: per joint two
+    harmonics of the motor angle, 101 q, each a fraction of the rated torque, acting on
+    the joint and not seen in the current, so the recorded effort carries minus it) and
+    its friction; its other effects left out. With ``ripple`` the calibration finds each
+    shoulder and elbow joint's components, amplitude and phase (the unit's metadata), and
+    predicts an unseen trajectory better; without it the ripple stays in the residual."""
     from torch_payload.sim import GenerationConfig, RobotDescription, generate_dataset
-    from torch_payload.sim.plant import GEAR_RATIO, RIPPLE_HARMONIC
+    from torch_payload.sim.plant import GEAR_RATIO
 
     path = tmp_path / "unit.parquet"
     generate_dataset(GenerationConfig(
@@ -616,15 +616,18 @@ def test_calibrate_ripple_finds_the_simulated_units_torque_ripple(tmp_path: Path
         err_ripple = (rippled(x[test]) - y[test]).pow(2).mean(0).sqrt()
     unit = ds.metadata.extra["plant_true"]
     rated = torch.tensor(RobotDescription.load(None).array("effort"), dtype=torch.float64)
-    amp = torch.tensor(unit["ripple_fraction"], dtype=torch.float64) * rated
+    amp = torch.tensor(unit["ripple_fraction"], dtype=torch.float64) * rated[:, None]
     phase = torch.tensor(unit["ripple_phase"], dtype=torch.float64)
-    # -A sin(w q + p) = a sin(w q) + b cos(w q) with a = -A cos p, b = -A sin p
-    want = torch.stack((-amp * phase.cos(), -amp * phase.sin()), -1)  # (n, 2)
-    h = rippled.ripple_frequency.tolist().index(RIPPLE_HARMONIC * GEAR_RATIO)
-    got = rippled.ripple[:, h]
-    for j in range(3):  # the big joints: 0.3-1.5 N m of ripple against their friction
-        assert float((got[j] - want[j]).norm()) < 0.15 * float(amp[j]), (j, got[j], want[j])
-        assert float(err_ripple[j]) < 0.8 * float(err_plain[j]), (j, err_ripple, err_plain)
-    # the other harmonics stay well below the true one
-    others = torch.cat((rippled.ripple[:3, :h], rippled.ripple[:3, h + 1:]), 1).norm(dim=-1)
-    assert bool((others < 0.2 * amp[:3, None]).all()), others
+    freqs = rippled.ripple_frequency.tolist()
+    for j in range(3):  # the big joints: 0.1-0.5 N m per component against their friction
+        true_h = [freqs.index(h * GEAR_RATIO) for h in unit["ripple_harmonic"][j]]
+        for k, h in enumerate(true_h):
+            # -A sin(w q + p) = a sin(w q) + b cos(w q) with a = -A cos p, b = -A sin p
+            want = torch.stack((-amp[j, k] * phase[j, k].cos(), -amp[j, k] * phase[j, k].sin()))
+            assert float((rippled.ripple[j, h] - want).norm()) < 0.15 * float(amp[j, k]) + 0.02, \
+                (j, h, rippled.ripple[j, h], want)
+        assert float(err_ripple[j]) < 0.6 * float(err_plain[j]), (j, err_ripple, err_plain)
+        # the other harmonics stay well below the true ones
+        others = [float(rippled.ripple[j, h].norm()) for h in range(len(freqs))
+                  if h not in true_h]
+        assert max(others) < 0.2 * float(amp[j].min()) + 0.02, (j, others, amp[j])

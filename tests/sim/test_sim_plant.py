@@ -65,10 +65,7 @@ def test_wrench_is_newton_euler_of_the_units_true_bodies(tmp_path: Path) -> None
     (to 1e-9 relative), and visibly not of the datasheet gripper."""
     ds = _make(tmp_path, "p.parquet", plant="perturbed", plant_seed=7)
     md = ds.metadata
-    unit = PlantParameters(**{k: (tuple(map(tuple, v)) if k in ("link_com_offset",
-                                                                "link_inertia_scale")
-                                  else tuple(v) if isinstance(v, list) else v)
-                              for k, v in md.extra["plant_true"].items()})
+    unit = PlantParameters.from_dict(md.extra["plant_true"])
     assert unit == PlantParameters.make("perturbed", 7)
     T = ds.tensors()
     drift = torch.cat([torch.as_tensor(unit.ft_drift(i, f["t"].to_numpy()))
@@ -138,3 +135,29 @@ def test_without_puts_effects_back_to_nominal(tmp_path: Path) -> None:
                plant="perturbed", plant_seed=3, plant_without=("motor_gain",))
     assert ds.metadata.extra["plant_without"] == ["motor_gain"]
     assert ds.metadata.extra["plant_true"]["torque_gain"] == [1.0] * 6
+
+
+def test_a_units_ripple_is_drawn_from_the_real_spectrum() -> None:
+    """Each joint's ripple: two distinct harmonics among the real UR10e's peaks, each at
+    0.05-0.35 % of the rated torque (``sim.plant``), summed as sines of the motor angle;
+    the other effects of a seed are those it had before the ripple was redrawn (seed 1's
+    gains are the ones ``benchmarks/README.md`` quotes)."""
+    from torch_payload.sim.plant import GEAR_RATIO, RIPPLE_HARMONICS
+
+    rated = np.array([150.0] * 3 + [28.0] * 3)
+    q = np.random.default_rng(0).uniform(-3, 3, (50, 6))
+    for seed in range(20):
+        unit = PlantParameters.make("perturbed", seed)
+        frac, harm = np.asarray(unit.ripple_fraction), np.asarray(unit.ripple_harmonic)
+        assert frac.shape == harm.shape == np.shape(unit.ripple_phase) == (6, 2)
+        assert ((frac >= 0.0005) & (frac <= 0.0035)).all()
+        assert all(set(h) <= set(RIPPLE_HARMONICS) and h[0] != h[1] for h in harm)
+        want = sum(frac[:, k] * rated * np.sin(harm[:, k] * GEAR_RATIO * q
+                                                + np.asarray(unit.ripple_phase)[:, k])
+                   for k in range(2))
+        np.testing.assert_allclose(unit.ripple(q, rated), want, rtol=1e-12, atol=1e-12)
+        assert not unit.without(("ripple",)).ripple(q, rated).any()
+    np.testing.assert_allclose(PlantParameters.make("perturbed", 1).torque_gain,
+                               [0.912, 1.005, 1.118, 0.919, 0.859, 0.876], atol=5e-4)
+    assert PlantParameters.from_dict(
+        PlantParameters.make("perturbed", 4).to_dict()) == PlantParameters.make("perturbed", 4)

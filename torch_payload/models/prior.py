@@ -145,9 +145,9 @@ CALIBRATION_TERMS: Final = ("friction", "rotor_inertia", "offset", "load_frictio
 #: ``friction_shape``: see :data:`FRICTION_SHAPE_VELOCITIES`. ``ripple`` is not among them:
 #: on that UR10e it took J2-J6 down by 0.01-0.05 N m but J1, which shows no ripple, from
 #: 3.28 to 3.46 N m (its 24 columns fit part of J1's slow residual, which does not carry
-#: over to new runs); on the simulated perturbed unit (realistic noise, parallel-filtered
-#: inputs with qd from q; one-off 2026-12-18) it took J1 / J2 from 0.55 / 0.73 to 0.34 /
-#: 0.58 N m.
+#: over to new runs); on the simulated perturbed unit 1 (its ripple drawn from the real
+#: spectrum, ``sim.plant``; noise-free, 5,000 rows of 40 Cartesian trajectories, 10 new
+#: ones; one-off 2026-12-18) it took J1 / J2 from 0.27 / 0.51 to 0.13 / 0.39 N m.
 DEFAULT_CALIBRATION_TERMS: Final = ("friction", "rotor_inertia", "offset", "load_friction",
                                     "friction_shape")
 
@@ -171,7 +171,8 @@ FRICTION_SHAPE_VELOCITIES: Final = (3e-4, 1e-3, 3e-3, 1e-2, 3e-2, 1e-1, 3e-1)
 #: peaks lie at 101, 202, 808, 1010 and 1212 rad^-1 (J2-J6; none on J1), 0.04-0.88 N m.
 RIPPLE_GEAR_RATIO: Final = 101.0
 #: Harmonics h of the motor angle the ``ripple`` term fits (two columns each per joint):
-#: every one up to 12, which covers the real UR10e's peaks and the simulated unit's 6th.
+#: every one up to 12, which covers the real UR10e's peaks (and the simulated units', drawn
+#: from them).
 RIPPLE_HARMONICS: Final = tuple(range(1, 13))
 
 #: Relative pivot below which a link combination is not fitted (the column-scaled,

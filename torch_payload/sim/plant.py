@@ -22,9 +22,15 @@ real UR5 differs from its URDF; ``--plant perturbed --plant-seed K`` simulates o
   unit's: on the real UR10e of ``benchmarks/real_ur10e.py`` the published identified
   constants were 7-20 % off the controller's own per joint, which moved the payload's mass
   by 13 %; the earlier +-5 % was an assumption that real data did not bear out); and a
-  torque ripple of amplitude U[0.2, 1] % of the
-  joint's rated torque at the 6th harmonic of the motor angle (gear ratio 101, the
-  URDF's assumption), acting on the joint but not seen in the current. A current-loop
+  torque ripple locked to the motor angle (gear ratio 101, the URDF's assumption), acting
+  on the joint but not seen in the current: on each joint two harmonics drawn from 1, 2, 8,
+  10 and 12 of the motor angle, each of amplitude U[0.05, 0.35] % of the joint's rated
+  torque, with its own phase. That is the real UR10e's spectrum
+  (``benchmarks/real_ur10e_gp.py``, the calibrated physics' residual on unseen runs: peaks
+  at harmonics 1, 2, 8, 10 and 12 on J2-J6, 0.04-0.88 N m, i.e. 0.07-0.32 % of 330 / 150 /
+  56 N m; none on J1), taken as fractions of the rated torque so that it carries to the
+  UR5's smaller joints (an assumption). Earlier units drew one 6th harmonic of U[0.2, 1] %,
+  2-5 times the real one's and at a harmonic it does not show. A current-loop
   lag (the effort recorded at ``t`` being the torque of ``t - effort_delay_s``) can be set
   (``effort_delay_s``, :meth:`PlantParameters.recorded_effort`) but is not drawn: on the
   real UR10e (``benchmarks/real_ur10e.py``, ablation) the shift of the currents that
@@ -55,14 +61,19 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["DRIFT_SLOT_S", "EFFECTS", "PLANTS", "PlantParameters"]
+__all__ = ["DRIFT_SLOT_S", "EFFECTS", "PLANTS", "RIPPLE_HARMONICS", "PlantParameters"]
 
 PLANTS = ("nominal", "perturbed")
 #: The seconds between the starts of consecutive trajectories, for the F/T drift.
 DRIFT_SLOT_S = 20.0
 #: Gear ratio of the UR joints (the URDF's rotor-inertia assumption uses the same number).
 GEAR_RATIO = 101.0
-RIPPLE_HARMONIC = 6.0
+#: The harmonics of the motor angle a perturbed unit's ripple is drawn from (the real
+#: UR10e's peaks, module docstring), :data:`RIPPLE_PER_JOINT` of them per joint.
+RIPPLE_HARMONICS = (1, 2, 8, 10, 12)
+RIPPLE_PER_JOINT = 2
+#: The range of each harmonic's amplitude, a fraction of the joint's rated torque.
+RIPPLE_FRACTION = (0.0005, 0.0035)
 #: Smoothing velocity of the load-dependent friction [rad/s] (the real UR10e's friction
 #: reached its Coulomb level at 0.02-0.05 rad/s, ``benchmarks/real_ur10e.py``).
 LOAD_FRICTION_VELOCITY = 0.02
@@ -74,7 +85,7 @@ EFFECTS: dict[str, tuple[str, ...]] = {
     "motor_gain": ("torque_gain",),
     "effort_delay": ("effort_delay_s",),
     "load_friction": ("load_friction",),
-    "ripple": ("ripple_fraction", "ripple_phase"),
+    "ripple": ("ripple_fraction", "ripple_phase", "ripple_harmonic"),
     "gripper": ("gripper_mass_scale", "gripper_com_offset", "gripper_inertia_scale"),
     "ft_drift": ("ft_drift_per_s",),
 }
@@ -99,8 +110,11 @@ class PlantParameters:
     stribeck_velocity: tuple[float, ...] = (0.05,) * 6
     torque_gain: tuple[float, ...] = (1.0,) * 6
     load_friction: tuple[float, ...] = (0.0,) * 6
-    ripple_fraction: tuple[float, ...] = (0.0,) * 6
-    ripple_phase: tuple[float, ...] = (0.0,) * 6
+    #: the torque ripple, (6, K) each: amplitude [fraction of the rated torque], phase
+    #: [rad] and harmonic of the motor angle (``GEAR_RATIO`` q) of its K components
+    ripple_fraction: tuple[tuple[float, ...], ...] = ((0.0,),) * 6
+    ripple_phase: tuple[tuple[float, ...], ...] = ((0.0,),) * 6
+    ripple_harmonic: tuple[tuple[float, ...], ...] = ((1.0,),) * 6
     gripper_mass_scale: float = 1.0
     gripper_com_offset: tuple[float, ...] = (0.0,) * 3
     gripper_inertia_scale: tuple[float, ...] = (1.0,) * 3
@@ -124,7 +138,7 @@ class PlantParameters:
             return r.uniform(lo, hi, shape).tolist()
 
         per_min = np.array([0.3] * 3 + [0.01] * 3) / 60.0
-        return cls(
+        unit = cls(
             kind="perturbed", seed=seed,
             link_mass_scale=tuple(u(0.9, 1.1, 6)),
             link_com_offset=tuple(map(tuple, u(-0.01, 0.01, 6, 3))),
@@ -133,12 +147,17 @@ class PlantParameters:
             stribeck_ratio=tuple(u(1.1, 1.5, 6)), stribeck_velocity=tuple(u(0.01, 0.1, 6)),
             torque_gain=tuple(u(0.83, 1.17, 6)),
             load_friction=(*u(0.03, 0.08, 3), 0.0, 0.0, 0.0),
-            ripple_fraction=tuple(u(0.002, 0.01, 6)), ripple_phase=tuple(u(0, 2 * np.pi, 6)),
+            # the earlier single-harmonic ripple's draws, thrown away so that every seed's
+            # later effects stay what they were; the ripple is drawn last
+            **_skip(u(0.002, 0.01, 6), u(0, 2 * np.pi, 6)),
             gripper_mass_scale=float(r.uniform(0.95, 1.05)),
             gripper_com_offset=tuple(u(-0.005, 0.005, 3)),
             gripper_inertia_scale=tuple(u(0.8, 1.2, 3)),
             ft_drift_per_s=tuple((r.uniform(-1, 1, 6) * per_min).tolist()),
         )
+        harmonic, fraction, phase = _draw_ripple(r)
+        return dataclasses.replace(unit, ripple_harmonic=harmonic, ripple_fraction=fraction,
+                                   ripple_phase=phase)
 
     def without(self, effects: tuple[str, ...] | list[str] = ()) -> PlantParameters:
         """This unit with some of its effects (:data:`EFFECTS`) back at the nominal values:
@@ -164,6 +183,14 @@ class PlantParameters:
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> PlantParameters:
+        """The unit of :meth:`to_dict`'s (or a dataset's ``extra["plant_true"]``) dict,
+        its lists back to tuples."""
+        def frozen(v: Any) -> Any:
+            return tuple(map(frozen, v)) if isinstance(v, (list, tuple)) else v
+        return cls(**{k: frozen(v) for k, v in data.items()})
+
     def joint_disturbance(self, q: np.ndarray, qd: np.ndarray, coulomb: np.ndarray,
                           rated: np.ndarray, torque: np.ndarray | None = None) -> np.ndarray:
         """Torque [N m] on the joints from the Stribeck bump, the ripple and the
@@ -178,13 +205,19 @@ class PlantParameters:
         fs = (np.asarray(self.stribeck_ratio) - 1.0) * coulomb
         vs = np.asarray(self.stribeck_velocity)
         stribeck = -fs * np.exp(-((qd / vs) ** 2)) * np.tanh(qd / (0.1 * vs))
-        ripple = (np.asarray(self.ripple_fraction) * rated
-                  * np.sin(RIPPLE_HARMONIC * GEAR_RATIO * q + np.asarray(self.ripple_phase)))
-        out = stribeck + ripple
+        out = stribeck + self.ripple(q, rated)
         if torque is not None:
             out = out - (np.asarray(self.load_friction) * np.abs(torque)
                          * np.tanh(qd / LOAD_FRICTION_VELOCITY))
         return out
+
+    def ripple(self, q: np.ndarray, rated: np.ndarray) -> np.ndarray:
+        """The torque ripple [N m] at joint angles ``q`` (n, 6), rated torques ``rated``
+        (6,): sum_k a_jk rated_j sin(h_jk GEAR_RATIO q_j + p_jk), (n, 6)."""
+        amp = np.asarray(self.ripple_fraction, dtype=np.float64) * np.asarray(rated)[:, None]
+        w = GEAR_RATIO * np.asarray(self.ripple_harmonic, dtype=np.float64)
+        angle = np.asarray(q)[..., None] * w + np.asarray(self.ripple_phase)
+        return (amp * np.sin(angle)).sum(-1)
 
     def recorded_effort(self, t: np.ndarray, t_torque: np.ndarray, torque: np.ndarray
                         ) -> np.ndarray:
@@ -206,3 +239,22 @@ class PlantParameters:
         """The F/T offset drift [N, N m] at times ``t`` (n,) of trajectory ``trajectory_id``."""
         clock = DRIFT_SLOT_S * trajectory_id + np.asarray(t)
         return clock[:, None] * np.asarray(self.ft_drift_per_s)[None, :]
+
+
+def _skip(*_draws: object) -> dict[str, Any]:
+    """Nothing: the draws are made for their place in the random stream only."""
+    return {}
+
+
+_Table = tuple[tuple[float, ...], ...]
+
+
+def _draw_ripple(r: np.random.Generator) -> tuple[_Table, _Table, _Table]:
+    """A unit's torque ripple (module docstring), its harmonics, amplitudes and phases:
+    per joint :data:`RIPPLE_PER_JOINT` distinct harmonics of :data:`RIPPLE_HARMONICS`,
+    amplitudes in :data:`RIPPLE_FRACTION` of the rated torque, uniform phases."""
+    harmonics = tuple(tuple(float(h) for h in sorted(
+        r.choice(RIPPLE_HARMONICS, RIPPLE_PER_JOINT, replace=False))) for _ in range(6))
+    shape = (6, RIPPLE_PER_JOINT)
+    return (harmonics, tuple(map(tuple, r.uniform(*RIPPLE_FRACTION, shape).tolist())),
+            tuple(map(tuple, r.uniform(0, 2 * np.pi, shape).tolist())))

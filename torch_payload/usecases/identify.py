@@ -1420,9 +1420,10 @@ LOAD_FRICTION_VELOCITY: float = 0.02
 #: RIPPLE_HARMONICS`, :data:`~torch_payload.models.prior.RIPPLE_GEAR_RATIO`). Off: on the
 #: real UR10e the ripple is 0.04-0.88 N m (J2-J6) and these columns moved the mass by at
 #: most 0.42 points, and the reference route's halves one up and one down (``benchmarks/
-#: real_ur10e.py``'s ablation); on the simulated perturbed units, whose ripple is larger,
-#: they took the reference route from -1.80 ... -3.15 % to -0.07 ... -2.30 %
-#: (``benchmarks/perturbed_reference.py``). Also in the
+#: real_ur10e.py``'s ablation); on the simulated perturbed units (their ripple drawn from
+#: the real spectrum, ``sim.plant``) they take the reference route from -1.18 ... -2.37 %
+#: to -1.62 ... +0.10 % (``benchmarks/perturbed_reference.py``; with the earlier 6th
+#: harmonic 2-5 times larger, from -1.80 ... -3.15 % to -0.07 ... -2.30 %). Also in the
 #: reference pair's gain calibration (:func:`~torch_payload.usecases.drive_gains.
 #: paired_gains`): two runs of one motion track it mrad apart, which at 606 rad^-1 (the 6th
 #: harmonic) is a radian of the ripple's phase, so their difference does not cancel it. A joint that

@@ -999,7 +999,9 @@ def main(argv: list[str] | None = None) -> int:
             payload["merged_wall_s"] = time.perf_counter() - t0
     from torch_payload.sim import RobotDescription
 
-    live_files = sorted(DATA.glob("live_cartesian_nominal0_*_none.parquet"))
+    # a nominal noise-free live run if there is one (a --no-nominal run may have none)
+    live_files = (sorted(DATA.glob("live_cartesian_nominal0_*_none.parquet"))
+                  or sorted(DATA.glob("live_*_none.parquet")))
     payload["prior_cost_ms"] = prior_cost(RobotDescription.load(None).text, live_files[0])
     path = write_result(name, payload)
     print(markdown(payload))

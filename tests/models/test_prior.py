@@ -21,11 +21,13 @@ from torch_payload.datasets import (
 from torch_payload.kinematics import RobotDynamics, SensorKinematics
 from torch_payload.models import (
     COULOMB_VELOCITY,
+    FeatureSet,
     GPPredictor,
     RigidBodyPrior,
     SerialPredictor,
     resolve_features,
 )
+from torch_payload.models.prior import DEFAULT_CALIBRATION_TERMS
 from torch_payload.rigid_body import predict_wrench
 
 URDF = Path(__file__).resolve().parents[2] / "urdf" / "ur5.urdf"
@@ -446,8 +448,14 @@ def test_a_joint_that_never_moved_keeps_its_urdf_terms() -> None:
         assert bool(torch.isfinite(got).all()), name
         assert float(got[4]) == float(getattr(urdf, name)[4]), name  # kept
         keep = [0, 1, 2, 3, 5]
-        torch.testing.assert_close(got[keep], want[keep], rtol=1e-6, atol=1e-8)
-    torch.testing.assert_close(prior(x), y, rtol=0, atol=1e-7)
+        # (1.3e-6 relative measured: the default's gain column beside them, the unit's
+        # gains 1, costs the solve some conditioning)
+        torch.testing.assert_close(got[keep], want[keep], rtol=1e-5, atol=1e-7)
+    assert prior.calibration is not None and prior.calibration["gain_joints"]
+    torch.testing.assert_close(prior.rigid_body_gain, torch.ones(6, dtype=torch.float64),
+                               rtol=0, atol=1e-6)
+    # (1.8e-6 N m measured on J6, whose gain column is zeroed: rounding of the solve)
+    torch.testing.assert_close(prior(x), y, rtol=0, atol=1e-5)
     moving = _states((200,), seed=6)
     with torch.no_grad():
         e5, e5_urdf = prior(moving)[:, 4], urdf(moving)[:, 4]
@@ -585,6 +593,60 @@ def test_calibrate_refuses_unknown_terms() -> None:
         prior.calibrate(x, torch.zeros(50, 6, dtype=torch.float64), terms=("gears",))
 
 
+def _perturbed_unit_split(tmp_path: Path, plant_seed: int, without: tuple[str, ...]
+                          ) -> tuple[Dataset, FeatureSet, torch.Tensor, torch.Tensor,
+                                     torch.Tensor, torch.Tensor]:
+    """A noise-free ``cartesian_oc`` recording (4 trajectories) of the perturbed unit
+    ``plant_seed`` with the effects ``without`` left out: the dataset, effort features,
+    x, y and the masks of trajectories 0-2 (train) and 3 (test)."""
+    from torch_payload.sim import GenerationConfig, generate_dataset
+
+    path = tmp_path / "unit.parquet"
+    generate_dataset(GenerationConfig(
+        dataset="cartesian_oc", trajectories=4, seed=11, plant="perturbed",
+        plant_seed=plant_seed, plant_without=without), path, progress=False)
+    ds = read_dataset(path)
+    fs = resolve_features({"inputs": ["q", "qd", "qdd"], "targets": ["effort"]})
+    tid = ds.frame["trajectory_id"].to_numpy()
+    x = torch.from_numpy(ds.frame[list(fs.inputs)].to_numpy(dtype="float64", copy=True))
+    y = torch.from_numpy(ds.frame[list(fs.targets)].to_numpy(dtype="float64", copy=True))
+    return ds, fs, x, y, torch.from_numpy(tid < 3), torch.from_numpy(tid == 3)
+
+
+def test_calibrate_gain_finds_the_simulated_units_drive_gains(tmp_path: Path) -> None:
+    """Oracle: MuJoCo's perturbed unit 6 with its drive gains (``sim.plant``: the recorded
+    effort is the gain times the joint torque; J2 0.917, J3 1.142) and its friction, the
+    other effects left out, noise-free. With ``gain`` the calibration finds the shoulder's
+    and elbow's gains (the joints whose rigid-body torque is most of their effort, named
+    in ``gain_joints``; not the base's nor the last wrist's), keeps the others' at 1, and
+    predicts an unseen trajectory better on J2 and J3; the state_dict of a prior without
+    the buffer loads with gains 1."""
+    ds, fs, x, y, train, test = _perturbed_unit_split(
+        tmp_path, 6, ("ft_drift", "ripple", "stribeck", "load_friction", "links", "gripper"))
+    plain, gained = RigidBodyPrior(fs, URDF), RigidBodyPrior(fs, URDF)
+    plain.calibrate(x[train], y[train],
+                    terms=tuple(t for t in DEFAULT_CALIBRATION_TERMS if t != "gain"))
+    out = gained.calibrate(x[train], y[train], terms=(*DEFAULT_CALIBRATION_TERMS, "gain"))
+    true = ds.metadata.extra["plant_true"]["torque_gain"]
+    fitted = list(out["gain_joints"])  # type: ignore[call-overload]
+    assert {2, 3} <= set(fitted) and not {1, 6} & set(fitted), fitted
+    for j in range(6):
+        got = float(gained.rigid_body_gain[j])
+        if j + 1 in fitted:
+            assert abs(got - true[j]) < 0.01, (j, gained.rigid_body_gain, true)
+        else:
+            assert got == 1.0
+    assert plain.rigid_body_gain.tolist() == [1.0] * 6
+    with torch.no_grad():
+        err_plain = (plain(x[test]) - y[test]).pow(2).mean(0).sqrt()
+        err_gain = (gained(x[test]) - y[test]).pow(2).mean(0).sqrt()
+    assert bool((err_gain[1:3] < 0.7 * err_plain[1:3]).all()), (err_gain, err_plain)
+    state = {k: v for k, v in gained.state_dict().items() if k != "rigid_body_gain"}
+    old = RigidBodyPrior(fs)
+    old.load_state_dict(state)
+    assert old.rigid_body_gain.tolist() == [1.0] * 6
+
+
 def test_calibrate_ripple_finds_the_simulated_units_torque_ripple(tmp_path: Path) -> None:
     """Oracle: MuJoCo's perturbed unit with its torque ripple (``sim.plant``: per joint two
     harmonics of the motor angle, 101 q, each a fraction of the rated torque, acting on
@@ -592,20 +654,12 @@ def test_calibrate_ripple_finds_the_simulated_units_torque_ripple(tmp_path: Path
     its friction; its other effects left out. With ``ripple`` the calibration finds each
     shoulder and elbow joint's components, amplitude and phase (the unit's metadata), and
     predicts an unseen trajectory better; without it the ripple stays in the residual."""
-    from torch_payload.sim import GenerationConfig, RobotDescription, generate_dataset
+    from torch_payload.sim import RobotDescription
     from torch_payload.sim.plant import GEAR_RATIO
 
-    path = tmp_path / "unit.parquet"
-    generate_dataset(GenerationConfig(
-        dataset="cartesian_oc", trajectories=4, seed=11, plant="perturbed", plant_seed=5,
-        plant_without=("ft_drift", "motor_gain", "stribeck", "load_friction", "links",
-                       "gripper")), path, progress=False)
-    ds = read_dataset(path)
-    fs = resolve_features({"inputs": ["q", "qd", "qdd"], "targets": ["effort"]})
-    tid = ds.frame["trajectory_id"].to_numpy()
-    x = torch.from_numpy(ds.frame[list(fs.inputs)].to_numpy(dtype="float64", copy=True))
-    y = torch.from_numpy(ds.frame[list(fs.targets)].to_numpy(dtype="float64", copy=True))
-    train, test = torch.from_numpy(tid < 3), torch.from_numpy(tid == 3)
+    ds, fs, x, y, train, test = _perturbed_unit_split(
+        tmp_path, 5, ("ft_drift", "motor_gain", "stribeck", "load_friction", "links",
+                      "gripper"))
     terms = ("friction", "rotor_inertia", "offset", "friction_shape")
     plain, rippled = RigidBodyPrior(fs, URDF), RigidBodyPrior(fs, URDF)
     plain.calibrate(x[train], y[train], terms=terms)

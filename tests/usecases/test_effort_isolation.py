@@ -21,6 +21,7 @@ import torch
 
 from torch_payload.datasets import Dataset, read_dataset
 from torch_payload.models import GPPredictor, resolve_features
+from torch_payload.models.prior import DEFAULT_CALIBRATION_TERMS
 from torch_payload.sim import GenerationConfig, generate_dataset
 from torch_payload.usecases.effort_isolation import (
     andrews_bandwidth,
@@ -57,13 +58,38 @@ def _xy(ds: Dataset) -> tuple[torch.Tensor, torch.Tensor]:
     return x, y
 
 
-@pytest.fixture(scope="module")
-def model(runs: dict[str, Dataset]) -> GPPredictor:
-    gp = GPPredictor("effort", 16, prior="rigid_body_calibrated", urdf=URDF)
+#: The calibrated prior's terms without ``gain``: its factor on the rigid-body torque takes
+#: part of the unit's link errors too (the false mass below drops from 0.12 to 0.011 kg),
+#: and this test needs a model with a systematic error to show what the std must cover.
+TERMS = tuple(t for t in DEFAULT_CALIBRATION_TERMS if t != "gain")
+
+
+def _model(runs: dict[str, Dataset], terms: tuple[str, ...]) -> GPPredictor:
+    gp = GPPredictor("effort", 16, prior="rigid_body_calibrated", urdf=URDF,
+                     calibration_terms=terms)
     (x1, y1), (x2, y2) = _xy(runs["a1"]), _xy(runs["a2"])
     gp.initialize(torch.cat([x1, x2]), torch.cat([y1, y2]))
     gp.calibrate_std(*_xy(runs["a3"]))
     return gp
+
+
+@pytest.fixture(scope="module")
+def model(runs: dict[str, Dataset]) -> GPPredictor:
+    return _model(runs, TERMS)
+
+
+def test_the_default_prior_with_its_gain_isolates_less_false_mass(
+        runs: dict[str, Dataset], model: GPPredictor) -> None:
+    """With the default terms (``gain`` among them) the payload-free run's false mass is
+    smaller than without, the box's error not larger, both within 3 std."""
+    gained = _model(runs, DEFAULT_CALIBRATION_TERMS)
+    assert gained.prior is not None and model.prior is not None
+    truth = 1.5
+    free, free0 = (isolate_payload(runs["a4"], m, m.prior) for m in (gained, model))
+    box, box0 = (isolate_payload(runs["l4"], m, m.prior) for m in (gained, model))
+    assert abs(free.mass_kg) < 0.5 * abs(free0.mass_kg), (free.mass_kg, free0.mass_kg)
+    assert abs(box.mass_kg - truth) < abs(box0.mass_kg - truth) + 0.01
+    assert abs(free.z(0.0)) <= 3.0 and abs(box.z(truth)) <= 3.0
 
 
 def test_a_known_box_and_a_payload_free_run_are_within_3_std(

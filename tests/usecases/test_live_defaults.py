@@ -167,8 +167,8 @@ def test_the_compiled_prior_equals_the_prior_module(models: dict[str, Any]) -> N
             want = gp.prior(x).numpy()
         np.testing.assert_allclose(fast(x.numpy()), want, rtol=1e-9, atol=1e-9)
         np.testing.assert_allclose(fast(x[:1].numpy()), want[:1], rtol=1e-9, atol=1e-9)
-    # one v_c per joint, one of them 0 (sign); and a torque ripple (its term is
-    # evaluated only when a coefficient is non-zero)
+    # one v_c per joint, one of them 0 (sign); a torque ripple (its term is evaluated
+    # only when a coefficient is non-zero); and gains on the rigid-body torques
     gp = EffortGP.load_from_checkpoint(str(models["rigid_body_calibrated"][0])).gp
     assert gp.prior is not None
     with torch.no_grad():
@@ -176,6 +176,8 @@ def test_the_compiled_prior_equals_the_prior_module(models: dict[str, Any]) -> N
                                                      dtype=torch.float64))
         gp.prior.ripple.copy_(torch.randn(gp.prior.ripple.shape, dtype=torch.float64,
                                           generator=torch.Generator().manual_seed(3)))
+        gp.prior.rigid_body_gain.copy_(torch.tensor([1.0, 0.9, 1.15, 1.0, 0.8, 1.0],
+                                                    dtype=torch.float64))
         x = _sensors(models["root"], 50)[:, [SENSOR_COLUMNS.index(c)
                                              for c in gp.feature_set.inputs]]
         want = gp.prior(x).numpy()

@@ -250,7 +250,7 @@ class GPModule(pl.LightningModule):
             only (NGD's step stays ``ngd_lr``).
         calibration_terms: for ``prior="rigid_body_calibrated"``: the terms its calibration
             fits (e.g. ``[friction, rotor_inertia, offset, load_friction, friction_shape,
-            ripple]``); ``None``: the default
+            gain, ripple]``); ``None``: the default
             (:data:`~torch_payload.models.prior.DEFAULT_CALIBRATION_TERMS`).
         q_start: q(u) at the start of fit, ``"prior"`` (GPyTorch's: the prior, whitened
             N(0, I)) or ``"closed_form"`` (its optimum over the training rows for the

@@ -45,12 +45,13 @@ against ``joint_torques``.
 
 ``prior="rigid_body_calibrated"`` is the same physics with the unit-specific numbers fitted
 to the training rows before the GP is (:meth:`RigidBodyPrior.calibrate`): per joint the
-Coulomb and viscous friction, the rotor inertia, a constant offset and a Coulomb friction
-that grows with the torque the joint carries (on request also the identifiable
+Coulomb and viscous friction, the rotor inertia, a constant offset, a Coulomb friction
+that grows with the torque the joint carries and, on the joints that carry the arm's
+weight, a factor g on the rigid-body torque (on request also the identifiable
 combinations of the links' inertial parameters, ``terms=(..., "links")``); and the
 gripper's inertial parameters (wrench targets). The effort model is then
 
-.. math:: m_\tau = \tau_{rb}(q, \dot q, \ddot q; \phi_{links} + \delta)
+.. math:: m_\tau = g\, \tau_{rb}(q, \dot q, \ddot q; \phi_{links} + \delta)
           + I_{rotor} \ddot q + f_v \dot q
           + (f_c + \mu\, |\tau_{rb}|) \tanh(\dot q / v_c) + o
           + \sum_k c_k \tanh(\dot q / v_k)
@@ -66,11 +67,15 @@ A GP on the residual of a wrong friction model has to learn a sharp function of 
 from a few thousand rows and does that badly on new trajectories; a few numbers per joint
 do it from the same rows. A real arm (the UR10e of ``benchmarks/real_ur10e_gp.py``) also
 needs the load-dependent friction of its gears and the offsets of its current sensors; its
-links' corrections did not carry over to new runs there. Drive gains (torque constants) are
-not fitted: without a known mass a joint's gain trades off against its links' and
-friction's numbers (scaling them all scales the efforts); import the efforts with the
-controller's constants (``--torque-constants controller``) or calibrate them on a
-reference with ``identify --reference``.
+links' corrections did not carry over to new runs there. The factor g (the ``gain`` term)
+is what a drive gain (a torque constant that is not the unit's) does to the rigid-body
+torque; the friction's numbers take the rest of it. It is fitted for prediction only, on
+the joints where the rigid-body torque is most of the effort and varies in the rows
+(:data:`GAIN_MIN_SHARE`, :data:`GAIN_MIN_VARIATION`); it is not a calibration of the drive
+gains for the payload (with ``links`` it trades off against the links' numbers, and
+without a known mass a common scale of everything is not identifiable): import the
+efforts with the controller's constants (``--torque-constants controller``) or calibrate
+them on a reference with ``identify --reference``.
 
 The chain's numbers are buffers, so a ``state_dict`` (and a checkpoint) carries the
 physics the GP was trained against; :class:`RigidBodyPrior` can be made without a URDF
@@ -135,8 +140,12 @@ _N_JOINTS: Final = len(Q_COLUMNS)
 #: b_{jh} \cos(h G q_j)` at the harmonics :data:`RIPPLE_HARMONICS` of the gear ratio
 #: :data:`RIPPLE_GEAR_RATIO`: a motor's cogging and a harmonic drive's kinematic error, a
 #: function of q that no smooth model of the state reaches).
+#: ``gain`` (a factor g_j on the rigid-body torque, ``rigid_body_gain``, where
+#: :data:`GAIN_MIN_SHARE` and :data:`GAIN_MIN_VARIATION` allow: a drive gain that is not
+#: the unit's scales the whole recorded effort, and the friction's numbers take only the
+#: friction's part of it).
 CALIBRATION_TERMS: Final = ("friction", "rotor_inertia", "offset", "load_friction", "links",
-                            "friction_shape", "ripple")
+                            "friction_shape", "ripple", "gain")
 #: What ``prior="rigid_body_calibrated"`` fits (:meth:`RigidBodyPrior.calibrate`'s
 #: default): all but ``links``. On the real UR10e (``benchmarks/real_ur10e_gp.py``, 6 runs
 #: for training, 3 other runs to test) the link corrections left the calibrated physics'
@@ -148,8 +157,14 @@ CALIBRATION_TERMS: Final = ("friction", "rotor_inertia", "offset", "load_frictio
 #: over to new runs); on the simulated perturbed unit 1 (its ripple drawn from the real
 #: spectrum, ``sim.plant``; noise-free, 5,000 rows of 40 Cartesian trajectories, 10 new
 #: ones; one-off 2026-12-18) it took J1 / J2 from 0.27 / 0.51 to 0.13 / 0.39 N m.
+#: ``gain``: on the perturbed UR5 unit 1 (drive gains +-17 %; noise-free, 5,000 rows of
+#: 40 Cartesian trajectories, 10 new ones; one-off 2026-12-18) it took the calibrated
+#: physics' J3 from 0.83 to 0.56 N m (its gain 1.110 for the unit's 1.118); on the nominal
+#: robot it changed no joint by more than 0.001 N m (gains 1.000-1.001); on the real
+#: UR10e's unseen runs it took J2 / J3 from 4.39 / 1.99 to 4.26 / 1.87 N m (gains 1.010 /
+#: 1.021 of the controller's constants), the other joints not fitted.
 DEFAULT_CALIBRATION_TERMS: Final = ("friction", "rotor_inertia", "offset", "load_friction",
-                                    "friction_shape")
+                                    "friction_shape", "gain")
 
 #: The velocity scales v_k [rad/s] of the ``friction_shape`` term, c_k tanh(qd / v_k) per
 #: joint (the joint's own v_c left out: its Coulomb f_c is that column): the candidates of
@@ -174,6 +189,19 @@ RIPPLE_GEAR_RATIO: Final = 101.0
 #: every one up to 12, which covers the real UR10e's peaks (and the simulated units', drawn
 #: from them).
 RIPPLE_HARMONICS: Final = tuple(range(1, 13))
+
+#: The ``gain`` term fits a joint's factor on its rigid-body torque only where that torque's
+#: rms is at least this fraction of the joint's measured effort's: the shoulder and elbow
+#: joints that carry the arm's weight. Elsewhere (the base joint, the wrists, whose
+#: rigid-body torques are mostly inertial and a few percent of their friction) the factor
+#: trades off against the rotor inertia and friction: on the perturbed unit 1's J6 it came
+#: out -54 (noise-free, 5,000 rows of 40 Cartesian trajectories; one-off 2026-12-18).
+GAIN_MIN_SHARE: Final = 0.5
+#: ... and where that torque's std is at least this fraction of the effort's: a torque that
+#: hardly varies in the rows (a wrist holding its own weight still) is a gain or an offset
+#: alike (the same unit's J4: its gain came out 0.55 for 0.92, its torque's std 2 % of the
+#: effort's; J3's 22 %).
+GAIN_MIN_VARIATION: Final = 0.1
 
 #: Relative pivot below which a link combination is not fitted (the column-scaled,
 #: projected link columns' pivoted QR): rounding is ~1e-12; 1e-6 also leaves combinations
@@ -230,6 +258,7 @@ class RigidBodyPrior(ChainDynamics):
     qdd_index: torch.Tensor
     target_index: torch.Tensor  # (T,) long, into cat(effort (6), wrench (6))
     effort_offset: torch.Tensor  # (n,) [N m], calibrated constant per joint (0: the URDF)
+    rigid_body_gain: torch.Tensor  # (n,) the rigid-body torque's factor per joint (1: the URDF)
     load_friction: torch.Tensor  # (n,) mu, Coulomb friction per N m carried (0: the URDF)
     friction_shape: torch.Tensor  # (n, K) [N m], c_k of tanh(qd / v_k) (0: the URDF)
     friction_shape_velocity: torch.Tensor  # (K,) [rad/s], the v_k
@@ -259,6 +288,7 @@ class RigidBodyPrior(ChainDynamics):
                              torch.full((_N_JOINTS,), float(coulomb_velocity),
                                         dtype=torch.float64))
         self.register_buffer("effort_offset", torch.zeros(_N_JOINTS, dtype=torch.float64))
+        self.register_buffer("rigid_body_gain", torch.ones(_N_JOINTS, dtype=torch.float64))
         self.register_buffer("load_friction", torch.zeros(_N_JOINTS, dtype=torch.float64))
         self.register_buffer("friction_shape", torch.zeros(
             _N_JOINTS, len(FRICTION_SHAPE_VELOCITIES), dtype=torch.float64))
@@ -307,6 +337,7 @@ class RigidBodyPrior(ChainDynamics):
         # the URDF's physics, whole: a calibration (calibrate()) does not survive a rebuild
         self.coulomb_velocity.fill_(self._coulomb_velocity0)
         self.effort_offset.zero_()
+        self.rigid_body_gain.fill_(1.0)
         self.load_friction.zero_()
         self.friction_shape.zero_()
         self.ripple.zero_()
@@ -340,7 +371,7 @@ class RigidBodyPrior(ChainDynamics):
                  qdd: torch.Tensor) -> torch.Tensor:
         """The motor torques ``(B, n)`` of the module doc's effort model at ``chain``."""
         tau_rb = self.chain_torques(chain)
-        return (tau_rb + self.rotor_inertia * qdd + self.damping * qd
+        return (self.rigid_body_gain * tau_rb + self.rotor_inertia * qdd + self.damping * qd
                 + (self.friction + self.load_friction * tau_rb.abs())
                 * coulomb_term(qd, self.coulomb_velocity)
                 + self.effort_offset + self.shape_torque(qd) + self.ripple_torque(q))
@@ -370,6 +401,9 @@ class RigidBodyPrior(ChainDynamics):
         state_dict.setdefault(prefix + "friction_shape", torch.zeros_like(self.friction_shape))
         state_dict.setdefault(prefix + "friction_shape_velocity",
                               self.friction_shape_velocity.clone())
+        # nor the rigid-body torque's gain
+        state_dict.setdefault(prefix + "rigid_body_gain",
+                              torch.ones(_N_JOINTS, dtype=torch.float64))
         # nor the ripple (its frequencies: this version's)
         state_dict.setdefault(prefix + "ripple", torch.zeros_like(self.ripple))
         state_dict.setdefault(prefix + "ripple_frequency", self.ripple_frequency.clone())
@@ -390,7 +424,7 @@ class RigidBodyPrior(ChainDynamics):
           :data:`DEFAULT_CALIBRATION_TERMS`) for each joint with an effort target
           (``links`` only when all six are), of
 
-          .. math:: y_j - \tau_{rb,j} = f_{c,j} t_j + f_{v,j} \dot q_j + I_{r,j} \ddot q_j
+          .. math:: y_j - g_j \tau_{rb,j} = f_{c,j} t_j + f_{v,j} \dot q_j + I_{r,j} \ddot q_j
                     + o_j + \mu_j |\tau_{rb,j}| t_j + L_j \delta
                     + \textstyle\sum_k c_{jk} \tanh(\dot q_j / v_k)
                     + \textstyle\sum_h a_{jh} \sin(w_h q_j) + b_{jh} \cos(w_h q_j),
@@ -402,7 +436,10 @@ class RigidBodyPrior(ChainDynamics):
           the joints' residual rms), chosen with one tanh (the shape's sum and the ripple
           left out); with ``friction_shape`` or ``ripple`` everything is then fitted again
           at those v_c with the shape's scales :data:`FRICTION_SHAPE_VELOCITIES` other than
-          v_{c,j} and the ripple's frequencies ``ripple_frequency`` beside them. The
+          v_{c,j} and the ripple's frequencies ``ripple_frequency`` beside them. With
+          ``gain`` the g_j of the joints that :data:`GAIN_MIN_SHARE` and
+          :data:`GAIN_MIN_VARIATION` allow is fitted too (its column on the right-hand
+          side; the others keep theirs, 1 unless set). The
           columns f_c, f_v, c_jk, a_jh and b_jh carry a weak prior (their values before, or
           0, each with the std of the joint's measured effort): only where the rows cannot
           tell them apart does it decide. Measured on the realistic-noise nominal UR5 of
@@ -432,12 +469,14 @@ class RigidBodyPrior(ChainDynamics):
 
         Returns:
             what changed (also kept in :attr:`calibration`): per joint ``friction``,
-            ``damping``, ``rotor_inertia``, ``effort_offset``, ``load_friction``,
-            ``friction_shape`` (per joint, the c_k of ``friction_shape_velocity``),
+            ``damping``, ``rotor_inertia``, ``effort_offset``, ``rigid_body_gain``,
+            ``load_friction``, ``friction_shape`` (per joint, the c_k of
+            ``friction_shape_velocity``),
             ``ripple`` (per joint and harmonic, the (a, b) of ``ripple_frequency``), the chosen
             ``coulomb_velocity`` (``before`` and ``after``), ``terms``, the fitted
             ``link_parameters`` (``link.<phi name>`` of :attr:`link_names`) with their
-            ``link_delta``, the training ``residual_rms`` per joint, and the
+            ``link_delta``, the joints whose gain was fitted (``gain_joints``, with
+            ``gain``), the training ``residual_rms`` per joint, and the
             ``phi_gripper``, each before and after.
 
         Raises:
@@ -455,6 +494,7 @@ class RigidBodyPrior(ChainDynamics):
                              f"{x.shape[0]} and {y.shape[0]}")
         if unknown := sorted(set(terms) - set(CALIBRATION_TERMS)):
             raise ValueError(f"terms: unknown {unknown}; expected some of {CALIBRATION_TERMS}")
+        terms = tuple(dict.fromkeys(terms))  # a term named twice is fitted once
         x = x.to(torch.float64)
         y = y.to(torch.float64)
         q, qd, qdd = x[:, self.q_index], x[:, self.qd_index], x[:, self.qdd_index]
@@ -463,7 +503,8 @@ class RigidBodyPrior(ChainDynamics):
         joints = [j for j, c in enumerate(EFFORT_COLUMNS) if c in targets]
         chain = self.chain_state(q, qd, qdd)
         if joints:
-            names = ("friction", "damping", "rotor_inertia", "effort_offset", "load_friction",
+            names = ("friction", "damping", "rotor_inertia", "effort_offset", "rigid_body_gain",
+                     "load_friction",
                      "friction_shape", "ripple")
             before = {k: getattr(self, k).tolist() for k in names}
             before["coulomb_velocity"] = self.coulomb_velocity.tolist()
@@ -520,6 +561,15 @@ class RigidBodyPrior(ChainDynamics):
         if "ripple" in terms:
             self.ripple.zero_()
         y_rms = ycols.square().mean(0).sqrt()
+        # the gain only where the rigid-body torque is much of the joint's effort (elsewhere
+        # it trades off against the rotor inertia and friction: GAIN_MIN_SHARE)
+        gain_mask = torch.zeros(n, dtype=torch.float64)
+        if "gain" in terms:
+            tau0 = self.chain_torques(chain)[:, joints]
+            share = tau0.square().mean(0).sqrt() / y_rms
+            varies = tau0.std(0) / ycols.std(0).clamp_min(1e-12)
+            gain_mask[[j for i, j in enumerate(joints) if float(share[i]) >= GAIN_MIN_SHARE
+                       and float(varies[i]) >= GAIN_MIN_VARIATION]] = 1
 
         def fit(shape: torch.Tensor, extra: list[torch.Tensor]
                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -534,7 +584,12 @@ class RigidBodyPrior(ChainDynamics):
                         "effort_offset": torch.ones_like(qd),
                         "load_friction": tau_rb.abs() * shape}
                 # the terms not fitted keep their values, on the measured side
-                fixed = tau_rb + self.shape_torque(qd) + self.ripple_torque(q)
+                fixed = self.shape_torque(qd) + self.ripple_torque(q)
+                if "rigid_body_gain" in names:  # a joint left out keeps its gain
+                    cols["rigid_body_gain"] = tau_rb * gain_mask
+                    fixed = fixed + self.rigid_body_gain * tau_rb * (1 - gain_mask)
+                else:
+                    cols["rigid_body_gain"] = tau_rb
                 for name, col in cols.items():
                     if name not in names:
                         fixed = fixed + getattr(self, name) * col
@@ -616,6 +671,8 @@ class RigidBodyPrior(ChainDynamics):
             for i, j in enumerate(joints):  # NaN: the joint did not move
                 self.ripple[j] = ripple_sol[..., i].nan_to_num(0.0)
         out: dict[str, object] = {}
+        if "gain" in terms:
+            out["gain_joints"] = [j + 1 for j in range(n) if gain_mask[j] > 0]
         if L is not None and keep is not None:
             dphi = (phi - phi0).reshape(-1)
             out["link_parameters"] = [self.link_names[i] for i in keep]
@@ -646,6 +703,7 @@ ZERO_COLUMN_RTOL: Final = 1e-12
 _TERM_BUFFERS: Final[dict[str, tuple[str, ...]]] = {
     "friction": ("friction", "damping"), "rotor_inertia": ("rotor_inertia",),
     "offset": ("effort_offset",), "load_friction": ("load_friction",),
+    "gain": ("rigid_body_gain",),
 }
 
 

@@ -416,6 +416,7 @@ class FastPrior:
         self.rotor, self.damping = arr("rotor_inertia"), arr("damping")
         self.friction, self.mu, self.offset = (arr("friction"), arr("load_friction"),
                                                arr("effort_offset"))
+        self.gain = arr("rigid_body_gain")
         self.shape, self.shape_vc = arr("friction_shape"), arr("friction_shape_velocity")
         self.ripple, self.ripple_w = arr("ripple"), arr("ripple_frequency")
         self._has_ripple = bool(np.any(self.ripple))
@@ -435,7 +436,7 @@ class FastPrior:
         n = self.n
         tau_rb = out[:, :n]
         shape = np.where(self._smooth, np.tanh(qd / self._vc), np.sign(qd))
-        effort = (tau_rb + self.rotor * qdd + self.damping * qd
+        effort = (self.gain * tau_rb + self.rotor * qdd + self.damping * qd
                   + (self.friction + self.mu * np.abs(tau_rb)) * shape + self.offset
                   + (np.tanh(qd[..., None] / self.shape_vc) * self.shape).sum(-1))
         if self._has_ripple:  # sum_h a sin(w_h q) + b cos(w_h q)

@@ -161,7 +161,7 @@ CALIBRATION_TERMS: Final = ("friction", "rotor_inertia", "offset", "load_frictio
 #: 40 Cartesian trajectories, 10 new ones; one-off 2026-12-18) it took the calibrated
 #: physics' J3 from 0.83 to 0.56 N m (its gain 1.110 for the unit's 1.118); on the nominal
 #: robot it changed no joint by more than 0.001 N m (gains 1.000-1.001); on the real
-#: UR10e's unseen runs it took J2 / J3 from 4.39 / 1.99 to 4.26 / 1.87 N m (gains 1.010 /
+#: UR10e's unseen runs it took J2 / J3 from 4.39 / 1.98 to 4.26 / 1.87 N m (gains 1.010 /
 #: 1.021 of the controller's constants), the other joints not fitted.
 DEFAULT_CALIBRATION_TERMS: Final = ("friction", "rotor_inertia", "offset", "load_friction",
                                     "friction_shape", "gain")

@@ -29,8 +29,9 @@
 # loaded one, which benchmarks/real_ur10e_gp.py keeps out of training to isolate the payload
 # through the model. rigid_body_calibrated fits each joint's friction (viscous, Coulomb
 # smoothed, its shape through zero speed at six more speed scales, and Coulomb growing with
-# the carried torque), rotor inertia and offset to the training rows before the GP learns
-# the rest (torch_payload/models/prior.py).
+# the carried torque), rotor inertia, offset and, on J2 and J3, a factor on the rigid-body
+# torque (the drive gain's error) to the training rows before the GP learns the rest
+# (torch_payload/models/prior.py).
 seed_everything: 0
 trainer:
   accelerator: cpu

@@ -35,7 +35,9 @@ script says so and exits 0 when they are absent). Steps:
    of before is kept beside it. Beside it the calibrated physics alone (its validation
    run's rms as its variance), the physics route, ``identify --source effort`` with the
    unloaded run as calibration (as ``benchmarks/real_ur10e.py``); and the same isolation
-   on the unloaded run itself (truth 0).
+   on the unloaded run itself (truth 0). Each run also cut in halves at its excitation's
+   middle, as ``real_ur10e.py`` cuts the pair for its reference cases (here no reference:
+   the models know the payload-free runs only).
 5. **Replay**: the loaded run streamed through the calibrated GP one sample at a time, as
    ``torch-payload replay --effort CKPT --data loaded.parquet`` runs it
    (:func:`torch_payload.usecases.replay.replay_recording`: the deployed TorchScript GP,
@@ -211,6 +213,15 @@ class _PhysicsAlone:
         return mean, self.var.expand_as(mean).clone()
 
 
+def _halves(frame: Any) -> tuple[Any, Any]:
+    """The longest trajectory of ``frame`` (the excitation) cut in two at its middle sample's
+    time, as ``real_ur10e.py`` cuts the pair: (first half, second half)."""
+    tid = frame["trajectory_id"].value_counts().idxmax()
+    f = frame[frame["trajectory_id"] == tid]
+    cut = float(f["t"].iloc[len(f) // 2])
+    return f[f["t"] < cut].reset_index(drop=True), f[f["t"] >= cut].reset_index(drop=True)
+
+
 def isolate(frame: Any, model: Any, chain: Any) -> dict[str, Any]:
     """The payload of the longest trajectory of ``frame`` through ``model``
     (:func:`torch_payload.usecases.effort_isolation.isolate_payload`, 10 Hz, the
@@ -327,7 +338,12 @@ def main(argv: list[str] | None = None) -> int:
         x_va, y_va, _ = _xy(val_files)
         physics = _PhysicsAlone(cal.gp.prior, x_va, y_va)
         iso = {}
-        for name, frame in {"loaded": frame_ld, "unloaded (truth 0)": frame_ul}.items():
+        ld_a, ld_b = _halves(frame_ld)
+        ul_a, ul_b = _halves(frame_ul)
+        for name, frame in {"loaded": frame_ld, "loaded, first half": ld_a,
+                            "loaded, second half": ld_b, "unloaded (truth 0)": frame_ul,
+                            "unloaded, first half (truth 0)": ul_a,
+                            "unloaded, second half (truth 0)": ul_b}.items():
             iso[f"GP calibrated, {name}"] = isolate(frame, cal, cal.gp.prior)
             iso[f"calibrated physics, {name}"] = isolate(frame, physics, cal.gp.prior)
     t1 = time.perf_counter()
@@ -405,7 +421,9 @@ def table(r: dict[str, Any]) -> str:
             if "std_scale" in s:
                 lines.append(f"| {prior}: std scale | "
                              + " | ".join(f"{v:.2f}" for v in s["std_scale"]) + " |")
-    lines += ["", "The 2.805 kg payload of the pair's loaded run (mass and first moment "
+    lines += ["", "The 2.805 kg payload of the pair's loaded run, whole and each half (its "
+              "excitation cut at the middle, 11-12 s each, as `real_ur10e.py` cuts it; "
+              "no reference: the models know the payload-free runs only; mass and first moment "
               "from the isolated joint torques, "
               "`torch_payload.usecases.effort_isolation.isolate_payload`). Its std sums "
               "Newey–West over the run's residuals (the noise through the 10 Hz filter; "

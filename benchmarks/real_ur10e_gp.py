@@ -37,7 +37,9 @@ script says so and exits 0 when they are absent). Steps:
    unloaded run as calibration (as ``benchmarks/real_ur10e.py``); and the same isolation
    on the unloaded run itself (truth 0). Each run also cut in halves at its excitation's
    middle, as ``real_ur10e.py`` cuts the pair for its reference cases (here no reference:
-   the models know the payload-free runs only).
+   the models know the payload-free runs only). Last, the calibrated physics fitted on the
+   unloaded twin alone (what ``identify --calibration`` is given), on the loaded run and
+   its halves.
 5. **Replay**: the loaded run streamed through the calibrated GP one sample at a time, as
    ``torch-payload replay --effort CKPT --data loaded.parquet`` runs it
    (:func:`torch_payload.usecases.replay.replay_recording`: the deployed TorchScript GP,
@@ -346,6 +348,16 @@ def main(argv: list[str] | None = None) -> int:
                             "unloaded, second half (truth 0)": ul_b}.items():
             iso[f"GP calibrated, {name}"] = isolate(frame, cal, cal.gp.prior)
             iso[f"calibrated physics, {name}"] = isolate(frame, physics, cal.gp.prior)
+        # the same physics calibrated on the loaded run's payload-free twin alone (what
+        # identify --calibration is given), its variance from the validation run as above
+        x_ul, y_ul, _ = _xy([DATA / f"{UNLOADED}.parquet"])
+        twin = RigidBodyPrior(fs, URDF, base_frame="base", sensor_frame="tool0")
+        twin.calibrate(x_ul, y_ul)
+        twin_model = _PhysicsAlone(twin, x_va, y_va)
+        for name, frame in {"loaded": frame_ld, "loaded, first half": ld_a,
+                            "loaded, second half": ld_b}.items():
+            iso[f"calibrated physics fitted on the unloaded twin only, {name}"] = isolate(
+                frame, twin_model, twin)
     t1 = time.perf_counter()
     phys = identify_payload(DATA / f"{LOADED}.parquet", calibration=DATA / f"{UNLOADED}.parquet",
                             source="effort", robot=URDF, base_frame="base",
@@ -423,7 +435,9 @@ def table(r: dict[str, Any]) -> str:
                              + " | ".join(f"{v:.2f}" for v in s["std_scale"]) + " |")
     lines += ["", "The 2.805 kg payload of the pair's loaded run, whole and each half (its "
               "excitation cut at the middle, 11-12 s each, as `real_ur10e.py` cuts it; "
-              "no reference: the models know the payload-free runs only; mass and first moment "
+              "no reference: the models know the payload-free runs only; in the last rows the "
+              "calibrated physics fitted on the unloaded twin alone, what `identify "
+              "--calibration` is given; mass and first moment "
               "from the isolated joint torques, "
               "`torch_payload.usecases.effort_isolation.isolate_payload`). Its std sums "
               "Newey–West over the run's residuals (the noise through the 10 Hz filter; "

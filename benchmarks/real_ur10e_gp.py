@@ -288,7 +288,7 @@ def main(argv: list[str] | None = None) -> int:
     unseen = [*test_files, DATA / f"{UNLOADED}.parquet"]
     x_te, y_te, _frame_te = _xy(unseen)
     _, _, frame_ld = _xy([DATA / f"{LOADED}.parquet"])
-    _, _, frame_ul = _xy([DATA / f"{UNLOADED}.parquet"])
+    x_ul, y_ul, frame_ul = _xy([DATA / f"{UNLOADED}.parquet"])
     load = os.getloadavg()
     models: dict[str, Any] = {}
     fit_s: dict[str, float] = {}
@@ -350,7 +350,6 @@ def main(argv: list[str] | None = None) -> int:
             iso[f"calibrated physics, {name}"] = isolate(frame, physics, cal.gp.prior)
         # the same physics calibrated on the loaded run's payload-free twin alone (what
         # identify --calibration is given), its variance from the validation run as above
-        x_ul, y_ul, _ = _xy([DATA / f"{UNLOADED}.parquet"])
         twin = RigidBodyPrior(fs, URDF, base_frame="base", sensor_frame="tool0")
         twin.calibrate(x_ul, y_ul)
         twin_model = _PhysicsAlone(twin, x_va, y_va)

@@ -529,13 +529,14 @@ def identify_payload(
         calibrated = {**calibrated, **{k: v for k, v in solved.gains.items()
                                        if k != "calibrated_joints"}}
         coulomb = "sign(qd)" if vc == 0 else f"tanh(qd / {vc:g} rad/s)"
+        harmonics = _ripple_frequencies()[0] if RIPPLE else ()  # (the prior's module: only then)
         notes.append("robot model: the URDF's rigid-body dynamics (links, gripper, rotor "
                      f"inertia) with per-joint viscous + Coulomb friction ({coulomb}, the "
                      "smoothing with the smallest residual)"
                      + (" and corrections to the links' identifiable inertial parameters"
                         if calibrate_links else "")
                      + (", a torque ripple at harmonics "
-                        f"{_ripple_frequencies()[0][0]}-{_ripple_frequencies()[0][-1]} of the "
+                        f"{harmonics[0]}-{harmonics[-1]} of the "
                         "motor angle (RIPPLE)" if RIPPLE else "")
                      + " identified from the calibration and payload recordings together")
         if calibrated.get("calibrated_joints"):

@@ -198,6 +198,24 @@ def test_newey_west_and_andrews_bandwidth() -> None:
         newey_west(white, -1)
 
 
+def test_the_whole_phi_when_asked(runs: dict[str, Dataset], model: GPPredictor) -> None:
+    """``columns=10``: the box's inertia about the flange too, every entry within 3 of its
+    std of the simulated box's phi (the oracle: the simulator's payload), and its mass and
+    first moment the four-column solve's to within their std."""
+    assert model.prior is not None
+    truth = torch.as_tensor(runs["l4"].metadata.phi_payload, dtype=torch.float64)
+    four = isolate_payload(runs["l4"], model, model.prior)
+    whole = isolate_payload(runs["l4"], model, model.prior, columns=10)
+    assert whole.x.shape == (10,) and whole.covariance.shape == (10, 10)
+    assert float(torch.linalg.eigvalsh(whole.covariance).min()) > 0
+    assert ((whole.x - truth).abs() <= 3 * whole.std).all(), (whole.x, truth, whole.std)
+    assert ((whole.x[:4] - four.x).abs() <= whole.std[:4]).all(), (whole.x[:4], four.x)
+    assert whole.to_dict()["first_moment_kgm"] == whole.x[1:4].tolist()
+    with pytest.raises(ValueError, match=r"^columns: expected 4 \(m, m c\), 10 \(the whole "
+                       r"phi\) or more .* got 7"):
+        isolate_payload(runs["l4"], model, model.prior, columns=7)
+
+
 def test_bad_input_is_named(runs: dict[str, Dataset], model: GPPredictor) -> None:
     assert model.prior is not None
     frame = runs["a4"].frame

@@ -132,8 +132,11 @@ class EffortIsolation:
     """The payload isolated through an effort model (module doc).
 
     Attributes:
-        x: ``(4,)`` ``[m kg, m cx, m cy, m cz kg m]``, the sensor frame's origin and axes.
-        covariance: ``(4, 4)`` of ``x``: the sum of the three parts below.
+        x: ``(4,)`` ``[m kg, m cx, m cy, m cz kg m]``, the sensor frame's origin and axes;
+            ``(10,)`` the whole phi (:data:`~torch_payload.rigid_body.PHI_NAMES`, the
+            inertia about that origin) where :func:`isolate_payload` was asked for it, and
+            after it the chain's extra unknowns where asked for more.
+        covariance: ``(p, p)`` of ``x``: the sum of the three parts below.
         covariance_hac: (a), Newey–West over the run's residuals.
         covariance_model: (c), the model's calibrated error, correlated.
         covariance_gain: (b), the drive gains.
@@ -143,6 +146,7 @@ class EffortIsolation:
         residual_rms: ``(6,)`` [N m] of the filtered fit; ``model_std``: ``(6,)`` [N m] the
             rms of :math:`D_j` (part (c)) over the same rows.
         rows: filtered rows in the solve; ``trajectory_id``: the trajectory used.
+        condition_number: of the weighted, column-scaled regressor.
     """
 
     x: torch.Tensor
@@ -157,10 +161,11 @@ class EffortIsolation:
     model_std: torch.Tensor
     rows: int
     trajectory_id: int
+    condition_number: float = math.nan
 
     @property
     def std(self) -> torch.Tensor:
-        """``(4,)`` the std of :attr:`x`."""
+        """``(p,)`` the std of :attr:`x`."""
         return self.covariance.diagonal().clamp_min(0).sqrt()
 
     @property
@@ -179,7 +184,7 @@ class EffortIsolation:
     @property
     def first_moment_kgm(self) -> torch.Tensor:
         """``(3,)`` [kg m] ``m c``."""
-        return self.x[1:]
+        return self.x[1:4]
 
     @property
     def com_m(self) -> torch.Tensor:
@@ -187,7 +192,7 @@ class EffortIsolation:
         run: the centre of mass of nothing)."""
         if abs(self.mass_kg) < 1e-3:
             return torch.full((3,), math.nan, dtype=torch.float64)
-        return self.x[1:] / self.x[0]
+        return self.x[1:4] / self.x[0]
 
     @property
     def com_std(self) -> torch.Tensor:
@@ -197,9 +202,9 @@ class EffortIsolation:
         if abs(self.mass_kg) < 1e-3:
             return torch.full((3,), math.nan, dtype=torch.float64)
         m = self.x[0]
-        c = self.x[1:] / m
+        c = self.x[1:4] / m
         J = torch.cat((-(c / m)[:, None], torch.eye(3, dtype=torch.float64) / m), 1)
-        return (J @ self.covariance @ J.T).diagonal().clamp_min(0).sqrt()
+        return (J @ self.covariance[:4, :4] @ J.T).diagonal().clamp_min(0).sqrt()
 
     def z(self, mass_kg: float = 0.0) -> float:
         """The mass error against ``mass_kg`` in stds (0: a payload-free run)."""
@@ -214,7 +219,7 @@ class EffortIsolation:
             "mass_std_gain": float(self.covariance_gain[0, 0].clamp_min(0).sqrt()),
             "com_m": self.com_m.tolist(), "com_std_m": self.com_std.tolist(),
             "first_moment_kgm": self.first_moment_kgm.tolist(),
-            "first_moment_std": self.std[1:].tolist(),
+            "first_moment_std": self.std[1:4].tolist(),
             "bandwidth_lags": self.bandwidth, "bandwidth_s": self.bandwidth / self.rate_hz,
             "mass_std_model": float(self.covariance_model[0, 0].clamp_min(0).sqrt()),
             "residual_rms_Nm": self.residual_rms.tolist(),
@@ -338,6 +343,7 @@ def isolate_payload(
     edge_s: float = 1.0,
     bandwidth: int | None = None,
     predicted: tuple[torch.Tensor, torch.Tensor] | None = None,
+    columns: int = 4,
 ) -> EffortIsolation:
     """Mass and first moment of the payload of one trajectory of an effort recording, from
     the measured efforts less the model's prediction of the robot alone (module doc).
@@ -365,6 +371,10 @@ def isolate_payload(
             :mod:`torch_payload.usecases.replay`); the isolated torques are then the
             measured efforts less this mean. Default: ``model.predict`` of the rows. Part
             (c)'s correlation still comes from ``model``'s posterior.
+        columns: 4 (``m, m c``: the default) or 10 (the whole phi, the inertia about the
+            sensor frame's origin too, where the motion accelerates the wrist enough to
+            tell it; else its std says so); more: phi and the chain's extra unknowns (a
+            ``payload_regressor`` with that many columns, e.g. the payload's friction).
 
     Returns:
         :class:`EffortIsolation`.
@@ -374,6 +384,10 @@ def isolate_payload(
             that is not a finite relative std >= 0, or ``predicted`` of another shape than
             the rows' (each names the input).
     """
+    if not (columns in (4, 10) or (isinstance(columns, int) and columns > 10)):
+        raise ValueError(f"columns: expected 4 (m, m c), 10 (the whole phi) or more (phi and "
+                         f"the chain's extra unknowns), got {columns}")
+    p = columns
     frame = _frame_of(data)
     if predicted is not None:
         shapes = [tuple(torch.as_tensor(p).shape) for p in predicted]
@@ -421,7 +435,7 @@ def isolate_payload(
         else:
             rows = np.flatnonzero(tid == trajectory_id)
             mean, var_all = (torch.as_tensor(p)[rows] for p in predicted)
-        Y = chain.payload_regressor(q, qd, qdd)[..., :4].to(torch.float64)  # (N, 6, 4)
+        Y = chain.payload_regressor(q, qd, qdd)[..., :p].to(torch.float64)  # (N, 6, p)
     mean, var_all = mean.to(torch.float64), var_all.to(torch.float64)
     Yf = lowpass(Y, rate, cutoff_hz, axis=0)
     yf = lowpass(effort - mean, rate, cutoff_hz, axis=0)
@@ -430,20 +444,22 @@ def isolate_payload(
     n = yf.shape[0]
 
     w = torch.ones(6, dtype=torch.float64)
-    x = torch.zeros(4, dtype=torch.float64)
+    x = torch.zeros(p, dtype=torch.float64)
     for _ in range(3):  # unweighted, then weighted by each joint's residual rms, twice
-        A = (Yf * w[None, :, None]).reshape(-1, 4)
+        A = (Yf * w[None, :, None]).reshape(-1, p)
         x = torch.linalg.lstsq(A, (yf * w).reshape(-1, 1)).solution[:, 0]
         r = yf - Yf @ x
         w = 1.0 / r.square().mean(0).sqrt().clamp_min(1e-12)
     Aw3 = Yf * w[None, :, None]
-    A = Aw3.reshape(-1, 4)
+    A = Aw3.reshape(-1, p)
+    sv = torch.linalg.svdvals(A / A.norm(dim=0).clamp_min(1e-300))
+    cond = float(sv[0] / sv[-1].clamp_min(1e-300))
     Hi = torch.linalg.inv(A.T @ A)
     r = yf - Yf @ x
     res_rms = r.square().mean(0).sqrt()
 
     # the white covariance of before, for comparison only
-    s2 = float((r * w).square().sum()) / max(A.shape[0] - 4, 1)
+    s2 = float((r * w).square().sum()) / max(A.shape[0] - p, 1)
     cov_white = Hi * s2 * filter_variance_inflation(rate, cutoff_hz, zero_phase=True)
 
     # (a): Newey–West over the run's own residuals
@@ -470,11 +486,11 @@ def isolate_payload(
         own_noise = (fast.noise * fast.y_std.square()).to(torch.float64)
         with torch.no_grad():
             latent = fast.predict(xin, observation_noise=False)[1].to(torch.float64)
-    cov_model = torch.zeros(4, 4, dtype=torch.float64)
+    cov_model = torch.zeros(p, p, dtype=torch.float64)
     model_std = torch.zeros(6, dtype=torch.float64)
     chunk = max(1, 2**22 // N)
     for j in range(6):
-        Bt = torch.zeros(N, 4, dtype=torch.float64)
+        Bt = torch.zeros(N, p, dtype=torch.float64)
         Bt[keep] = (Hi @ (Aw3[:, j, :] * w[j]).T).T
         c = lowpass(Bt, rate, cutoff_hz, axis=0)
         if fast is not None:
@@ -494,7 +510,7 @@ def isolate_payload(
             # the Bartlett triangle over the bandwidth, as a convolution along time
             tri = 1.0 - np.abs(np.arange(-lags, lags + 1)) / (lags + 1)
             conv = np.stack([np.convolve(cs[:, a].numpy(), tri, mode="same")
-                             for a in range(4)], 1)
+                             for a in range(p)], 1)
             cov_model = cov_model + cs.T @ torch.from_numpy(conv)
         model_std[j] = target[keep].mean().sqrt()
     cov_model = 0.5 * (cov_model + cov_model.T)
@@ -507,4 +523,5 @@ def isolate_payload(
         x=x, covariance=cov_hac + cov_model + cov_gain, covariance_hac=cov_hac,
         covariance_model=cov_model, covariance_gain=cov_gain,
         covariance_white=cov_white, bandwidth=lags, rate_hz=rate,
-        residual_rms=res_rms, model_std=model_std, rows=n, trajectory_id=trajectory_id)
+        residual_rms=res_rms, model_std=model_std, rows=n, trajectory_id=trajectory_id,
+        condition_number=cond)

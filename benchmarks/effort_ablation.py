@@ -69,7 +69,8 @@ def main() -> None:
                     data = record(f"p{k}", spec, base + 1 + k)
                     # the estimate, also where the gains' uncertainty makes it refused
                     err = identify_payload(data, calibration=cal, source="effort",
-                                           allow_uncertain_gains=True).errors()
+                                           allow_uncertain_gains=True,
+                                           effort_model="urdf").errors()
                     assert err is not None
                     rows.append({"ablation": label, "without": list(without), "payload": name,
                                  "trial": trial, **err})

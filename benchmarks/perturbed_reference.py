@@ -1,6 +1,6 @@
 """The effort route on simulated perturbed units, before and after the drive-gain fix.
 
-    .venv/bin/python benchmarks/perturbed_reference.py [--units 5]     # ~3 min
+    .venv/bin/python benchmarks/perturbed_reference.py [--units 5]     # ~4 min
 
 The `perturbed` plant now misses the way the real UR10e does (drive gains +-17 %,
 Coulomb friction growing with the carried torque, ``torch_payload/sim/plant.py``). For
@@ -30,6 +30,16 @@ PAYLOAD_KG = 1.2
 REFERENCE_KG = 2.0
 #: The case with the ripple columns in the solve and in the reference pair's gain fit.
 RIPPLE_CASE = "reference pair, ripple columns"
+#: (label, identify_payload's keywords): the URDF route (``effort_model="urdf"``) and the
+#: calibrated robot model (``"calibrated"``, ``usecases/effort_calibrated.py``); a label
+#: with "reference pair" also gets the pair.
+CASES: tuple[tuple[str, dict[str, Any]], ...] = (
+    ("no reference", {"effort_model": "urdf"}),
+    ("reference pair", {"effort_model": "urdf"}),
+    (RIPPLE_CASE, {"effort_model": "urdf"}),
+    ("calibrated model, no reference", {"effort_model": "calibrated"}),
+    ("calibrated model, reference pair", {"effort_model": "calibrated"}),
+)
 
 
 def main() -> int:
@@ -51,9 +61,9 @@ def main() -> int:
                     plant_seed=unit), paths[name], progress=False)
             pair = {"reference": paths["ref"], "reference_mass": REFERENCE_KG,
                     "reference_calibration": paths["refcal"]}
-            for label, kw in (("no reference", {}), ("reference pair", pair),
-                              (RIPPLE_CASE, pair)):
+            for label, kw in CASES:
                 identify_mod.RIPPLE = label == RIPPLE_CASE
+                kw = {**kw, **(pair if "reference pair" in label else {})}
                 refused = None
                 try:
                     r = identify_payload(paths["pay"], calibration=paths["cal"],
@@ -82,7 +92,11 @@ def main() -> int:
              f"*{RIPPLE_CASE}*: the same with the ripple columns (`usecases.identify.RIPPLE`, "
              "harmonics 1-12 of 101 q) in the payload's solve and the pair's gain fit (the "
              "unit's ripple: per joint two of the harmonics 1, 2, 8, 10, 12, the real "
-             "UR10e's spectrum). Targets: mass < 3 %, com < 10 mm, |z| < 3.", "",
+             "UR10e's spectrum). These three: `--effort-model urdf`; *calibrated model*: "
+             "`--effort-model calibrated` (the robot alone calibrated on the gripper-only "
+             "run first, the gains of the joints that carry the arm from its own weight, "
+             "then the box isolated through it). Targets: mass < 3 %, com < 10 mm, "
+             "|z| < 3.", "",
              "| unit | case | mass error | std kg | z | com error mm | gains (true/recorded) |",
              "|---|---|---|---|---|---|---|"]
     for r in rows:
@@ -92,7 +106,7 @@ def main() -> int:
         lines.append(f"| {r['unit']} | {case} | {r['mass_error_pct']:+.2f} % | "
                      f"{r['mass_std']:.4f} | {r['z']:+.2f} | {r['com_error_mm']:.1f} | "
                      f"{gains} |")
-    for case in ("no reference", "reference pair", RIPPLE_CASE):
+    for case, _ in CASES:
         sel = [r for r in rows if r["case"] == case]
         lines.append("")
         lines.append(f"{case}: worst mass error {max(abs(r['mass_error_pct']) for r in sel):.2f} "

@@ -40,6 +40,8 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import update_readme, write_result
 
+from torch_payload.usecases.effort_calibrated import EFFORT_MODELS
+
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "reference" / "real_ur10e"
 #: The dataset authors' identified drive gains [N m/A] (real_ur10e/README.md).
@@ -96,10 +98,12 @@ def _halves(load: Path, unload: Path, tmp: Path) -> tuple[Path, Path, Path, Path
     return out[0], out[1], out[2], out[3]
 
 
-def _identify(data: Path, cal: Path, **kw: Any) -> dict[str, Any]:
-    """One identify as the command runs it; where it refuses (the uncalibrated gains too
-    uncertain for the mass), the refusal and the estimate it would have given
-    (``allow_uncertain_gains``) both."""
+def _identify(data: Path, cal: Path, effort_model: str = "urdf", **kw: Any) -> dict[str, Any]:
+    """One identify as the command runs it (``effort_model``: the ablation measures the
+    ``urdf`` route's effects); where it refuses (the uncalibrated gains too uncertain for
+    the mass), the refusal and the estimate it would have given (``allow_uncertain_gains``)
+    both."""
+    kw["effort_model"] = effort_model
     from torch_payload.usecases.identify import identify_payload
 
     t0, c0 = time.perf_counter(), time.process_time()
@@ -119,6 +123,26 @@ def _identify(data: Path, cal: Path, **kw: Any) -> dict[str, Any]:
             "time_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
 
 
+def _calibrated_ablation(add: Any, rows: list[dict[str, Any]], load: Path,
+                         unload: Path) -> None:
+    """The calibrated model's real effects, each left out on the pair (authors'
+    constants; rows marked ``ablation``): the gains from the arm's weight (``--gain-std
+    0``: the constants kept for the payload), the payload's share of the load-dependent
+    friction (``effort_calibrated.LOAD_FRICTION``) and the change of that friction fitted
+    beside the payload (``FRICTION_CHANGE``)."""
+    import torch_payload.usecases.effort_calibrated as ec
+
+    add("pair, authors', the same with the constants kept (no gains from the weight)",
+        MASS_KG, load, unload, gain_std=0.0)
+    rows[-1]["ablation"] = True
+    for flag, what in (("LOAD_FRICTION", "the payload's load-dependent friction"),
+                       ("FRICTION_CHANGE", "the friction change fitted beside it")):
+        setattr(ec, flag, False)
+        add(f"pair, authors', the same without {what}", MASS_KG, load, unload)
+        rows[-1]["ablation"] = True
+        setattr(ec, flag, True)
+
+
 def _shipped() -> dict[str, Any]:
     """The route as shipped: the pair, the halves with a reference, the payload-free runs,
     the time; writes its README block and returns its part of the result."""
@@ -135,35 +159,38 @@ def _shipped() -> dict[str, Any]:
                 for p in sorted((SHARED / "unloaded").glob("*.csv"))]
         import_s = time.perf_counter() - t0
         rows: list[dict[str, Any]] = []
-        rows.append({"case": "pair, authors' constants, no reference", "truth_kg": MASS_KG,
-                     **_identify(load, unload)})
-        rows.append({"case": "pair, controller's constants, no reference",
-                     "truth_kg": MASS_KG, **_identify(load_c, unload_c)})
         la, lb, ua, ub = _halves(load, unload, tmp)
         lca, lcb, uca, ucb = _halves(load_c, unload_c, tmp)
-        for name, (dat, cal, ref, refcal, datc, calc) in {
-            "half B": (lb, ub, la, ua, lcb, ucb),
-            "half A": (la, ua, lb, ub, lca, uca),
-        }.items():
-            rows.append({"case": f"{name}, authors' constants, reference = the other half",
-                         "truth_kg": MASS_KG, **_identify(
-                             dat, cal, reference=ref, reference_mass=MASS_KG,
-                             reference_calibration=refcal)})
-            import torch_payload.usecases.drive_gains as dg
+        for model in EFFORT_MODELS:
+            def add(case: str, truth: float, data: Path, cal: Path, model: str = model,
+                    **kw: Any) -> None:
+                rows.append({"case": case, "model": model, "truth_kg": truth,
+                             **_identify(data, cal, effort_model=model, **kw)})
 
-            dg.LOAD_FRICTION = False
-            rows.append({"case": f"{name}, the same without the load-dependent friction",
-                         "truth_kg": MASS_KG, "ablation": True, **_identify(
-                             dat, cal, reference=ref, reference_mass=MASS_KG,
-                             reference_calibration=refcal)})
-            dg.LOAD_FRICTION = True
-            rows.append({"case": f"{name}, authors' constants, no reference",
-                         "truth_kg": MASS_KG, **_identify(dat, cal)})
-            rows.append({"case": f"{name}, controller's constants, no reference",
-                         "truth_kg": MASS_KG, **_identify(datc, calc)})
-        for a, b in itertools.pairwise(runs):
-            rows.append({"case": f"payload-free, controller's: {b.stem[3:]} vs {a.stem[3:]}",
-                         "truth_kg": 0.0, **_identify(b, a)})
+            add("pair, authors' constants, no reference", MASS_KG, load, unload)
+            if model == "calibrated":
+                _calibrated_ablation(add, rows, load, unload)
+            add("pair, controller's constants, no reference", MASS_KG, load_c, unload_c)
+            for name, (dat, cal, ref, refcal, datc, calc) in {
+                "half B": (lb, ub, la, ua, lcb, ucb),
+                "half A": (la, ua, lb, ub, lca, uca),
+            }.items():
+                add(f"{name}, authors' constants, reference = the other half", MASS_KG,
+                    dat, cal, reference=ref, reference_mass=MASS_KG,
+                    reference_calibration=refcal)
+                if model == "urdf":
+                    import torch_payload.usecases.drive_gains as dg
+
+                    dg.LOAD_FRICTION = False
+                    add(f"{name}, the same without the load-dependent friction", MASS_KG,
+                        dat, cal, reference=ref, reference_mass=MASS_KG,
+                        reference_calibration=refcal)
+                    rows[-1]["ablation"] = True
+                    dg.LOAD_FRICTION = True
+                add(f"{name}, authors' constants, no reference", MASS_KG, dat, cal)
+                add(f"{name}, controller's constants, no reference", MASS_KG, datc, calc)
+            for a, b in itertools.pairwise(runs):
+                add(f"payload-free, controller's: {b.stem[3:]} vs {a.stem[3:]}", 0.0, b, a)
         # the issue's timing: the whole identify of a 50 s, 100 Hz recording (with its 40 s
         # calibration) on one thread, files read and everything; median of 3
         import torch
@@ -172,9 +199,12 @@ def _shipped() -> dict[str, Any]:
         torch.set_num_threads(1)
         long_run = next(r for r in runs if "50sec" in r.stem)
         prev = next(r for r in runs if "40sec" in r.stem)
-        timed = [_identify(long_run, prev) for _ in range(3)]
-        times = sorted(t["time_s"] for t in timed)
-        cpu = sorted(t["cpu_s"] for t in timed)
+        times: dict[str, list[float]] = {}
+        cpu: dict[str, list[float]] = {}
+        for model in EFFORT_MODELS:
+            timed = [_identify(long_run, prev, effort_model=model) for _ in range(3)]
+            times[model] = sorted(t["time_s"] for t in timed)
+            cpu[model] = sorted(t["cpu_s"] for t in timed)
         torch.set_num_threads(threads)
     for r in rows:
         r["error_pct"] = (100 * (r["mass_kg"] - r["truth_kg"]) / r["truth_kg"]
@@ -194,38 +224,52 @@ def _shipped() -> dict[str, Any]:
         "(`CONTROLLER_GAIN_STD`); with one, the gains of the joints that the known mass's",
         "weight loads are calibrated on the loaded / unloaded difference first. The reference",
         "here is the other half of the same pair (same day, same motion's kind): the only",
-        "loaded recording in these files; the halves are 11-12 s each.",
+        "loaded recording in these files; the halves are 11-12 s each. *Model*: `identify",
+        "--effort-model` (`urdf`: friction, link corrections and payload in one solve over",
+        "both recordings, the gains as given; `calibrated`: the robot alone calibrated on the",
+        "unloaded recording first, the gains of the joints that carry the arm from its own",
+        "weight, then the payload isolated through it, `usecases/effort_calibrated.py`).",
         "",
-        "| case | mass kg | std kg | error | z | gains calibrated (true/recorded) | time s |",
-        "|---|---|---|---|---|---|---|",
+        "| case | model | mass kg | std kg | error | z | gains (reference: true/recorded; "
+        "else the weight's: recorded/URDF) | time s |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         err = "–" if r["error_pct"] is None else f"{r['error_pct']:+.1f} %"
         if r["truth_kg"] == 0:
             err = f"{1000 * r['mass_kg']:+.0f} g"
-        scale = r["calibrated"].get("scale", {})
-        gains = ", ".join(f"J{j} {v:.3f}" for j, v in scale.items()) or "–"
+        cal = r["calibrated"]
+        gains = ", ".join(f"J{j} {v:.3f}" for j, v in cal.get("scale", {}).items())
+        used = {j: v for j, v in cal.get("gain", {}).items()
+                if abs(cal.get("payload_gain", {}).get(j, 1.0) - 1.0) > 0}
+        if used:
+            gains += ("; " if gains else "") + "weight: " + ", ".join(
+                f"J{j} {v:.3f}" for j, v in used.items())
         case = r["case"] + (" (**refused** by default: gains too uncertain; estimate with "
                             "`--allow-uncertain-gains`)" if r.get("refused") else "")
-        lines.append(f"| {case} | {r['mass_kg']:.3f} | {r['mass_std']:.3f} | {err} | "
-                     f"{r['z']:+.2f} | {gains} | {r['time_s']:.1f} |")
+        lines.append(f"| {case} | {r['model']} | {r['mass_kg']:.3f} | {r['mass_std']:.3f} | "
+                     f"{err} | {r['z']:+.2f} | {gains or '–'} | {r['time_s']:.1f} |")
     shipped = [r for r in rows if not r.get("ablation")]
-    worst = max(abs(r["z"]) for r in shipped)
-    noref = [r for r in shipped if "no reference" in r["case"]]
-    answered = [r for r in noref if not r.get("refused")]
-    lines += ["", f"Without a reference (issue 14: mass within 5 %, or a refusal that says "
-              f"what is missing): {len(noref) - len(answered)} of {len(noref)} refused (the "
-              f"authors' constants: the gains alone leave more than 5 % of the mass); the "
-              f"answered ones within "
-              f"{max((abs(r['error_pct']) for r in answered), default=float('nan')):.1f} %."]
-    lines += ["", f"Largest |z| over the {len(shipped)} identifications as shipped (the "
-              f"ablation rows left out): {worst:.2f}. Import of "
-              f"{4 + len(runs)} recordings: {import_s:.1f} s. Each identify includes reading "
-              "the files and the calibration (times on a shared 2-core machine). The whole "
-              "identify of the 50 s run (5,000 samples at 100 Hz) against the 40 s one, one "
-              f"thread: median {times[1]:.2f} s, worst {times[2]:.2f} s of 3 wall clock; CPU "
-              f"time of the process median {cpu[1]:.2f} s, worst {cpu[2]:.2f} s (what the other "
-              "load does not inflate; target 2 s)."]
+    worst = {m: max(abs(r["z"]) for r in shipped if r["model"] == m) for m in EFFORT_MODELS}
+    for m in EFFORT_MODELS:
+        noref = [r for r in shipped if "no reference" in r["case"] and r["model"] == m]
+        answered = [r for r in noref if not r.get("refused")]
+        ref = [r for r in shipped if "reference =" in r["case"] and r["model"] == m]
+        lines += ["", f"`{m}`: without a reference (issue 14: mass within 5 %, or a refusal "
+                  f"that says what is missing) {len(noref) - len(answered)} of {len(noref)} "
+                  f"refused, the answered ones within "
+                  f"{max((abs(r['error_pct']) for r in answered), default=float('nan')):.1f} %"
+                  f"; with a reference (target 2 %) within "
+                  f"{max(abs(r['error_pct']) for r in ref):.1f} %; largest |z| over its "
+                  f"{sum(r['model'] == m for r in shipped)} identifications as shipped (the "
+                  f"ablation rows left out) {worst[m]:.2f}; the whole identify of the 50 s run "
+                  f"(5,000 samples at 100 Hz) against the 40 s one, one thread, median "
+                  f"{times[m][1]:.2f} s, worst {times[m][2]:.2f} s of 3 wall clock, CPU time "
+                  f"of the process median {cpu[m][1]:.2f} s, worst {cpu[m][2]:.2f} s "
+                  "(target 2 s)."]
+    lines += ["", f"Import of {4 + len(runs)} recordings: {import_s:.1f} s. Each identify "
+              "includes reading the files and the calibration (times on a shared 2-core "
+              "machine; the CPU time is what the other load does not inflate)."]
     update_readme("real_ur10e", "\n".join(lines))
     print("\n".join(lines))
     print(json.dumps({"worst_abs_z": worst}))

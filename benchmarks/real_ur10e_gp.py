@@ -33,8 +33,9 @@ script says so and exits 0 when they are absent). Steps:
    noise (Newey–West over the run's residuals), the controller's gain uncertainty (5 % per
    joint) and the GP's calibrated error, correlated as its posterior says; the white std
    of before is kept beside it. Beside it the calibrated physics alone (its validation
-   run's rms as its variance), the physics route, ``identify --source effort`` with the
-   unloaded run as calibration (as ``benchmarks/real_ur10e.py``); and the same isolation
+   run's rms as its variance), the physics route, ``identify --source effort
+   --effort-model urdf`` with the unloaded run as calibration (as
+   ``benchmarks/real_ur10e.py``); and the same isolation
    on the unloaded run itself (truth 0). Each run also cut in halves at its excitation's
    middle, as ``real_ur10e.py`` cuts the pair for its reference cases (here no reference:
    the models know the payload-free runs only). Last, the calibrated physics fitted on the
@@ -360,8 +361,9 @@ def main(argv: list[str] | None = None) -> int:
     t1 = time.perf_counter()
     phys = identify_payload(DATA / f"{LOADED}.parquet", calibration=DATA / f"{UNLOADED}.parquet",
                             source="effort", robot=URDF, base_frame="base",
-                            sensor_frame="tool0", allow_uncertain_gains=True).to_dict()
-    iso["physics route (identify --source effort)"] = {
+                            sensor_frame="tool0", allow_uncertain_gains=True,
+                            effort_model="urdf").to_dict()
+    iso["physics route (identify --source effort --effort-model urdf)"] = {
         "mass_kg": phys["mass_kg"], "mass_std": phys["std"][0], "com_m": phys["com_m"],
         "time_s": time.perf_counter() - t1}
     result = {

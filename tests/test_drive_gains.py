@@ -295,18 +295,18 @@ def test_the_perturbed_unit_misses_like_the_real_one_and_says_how_sure(
     ds = read_dataset(unit["pay"])
     assert "torque constants" in ds.metadata.extra["effort_source"]
     ident = identify_payload(unit["pay"], calibration=unit["cal"], source="effort",
-                             allow_uncertain_gains=True)
+                             allow_uncertain_gains=True, effort_model="urdf")
     assert ident.calibrated["gain_std"]["2"] == pytest.approx(0.10)
     assert abs(_z(ident, PAYLOAD_KG)) < 3
     blind = identify_payload(unit["pay"], calibration=unit["cal"], source="effort",
-                             gain_std=0.0)
+                             gain_std=0.0, effort_model="urdf")
     assert abs(_z(blind, PAYLOAD_KG)) > 3  # the miss: the std alone does not know
 
 
 def test_a_reference_pair_fixes_the_perturbed_unit(unit: dict[str, Path]) -> None:
     ident = identify_payload(unit["pay"], calibration=unit["cal"], source="effort",
                              reference=unit["ref"], reference_mass=REFERENCE_KG,
-                             reference_calibration=unit["refcal"])
+                             reference_calibration=unit["refcal"], effort_model="urdf")
     assert ident.calibrated["method"] == "paired difference"
     gains = read_dataset(unit["pay"]).metadata.extra["plant_true"]["torque_gain"]
     for j in ("2", "3", "4"):
@@ -351,3 +351,107 @@ def test_online_and_report_work_on_recordings_without_a_wrench(rec: dict[str, Pa
     # the prediction table: rows of the efforts, none of the (absent) wrench
     assert "<td>efforts</td><td>effort_2</td>" in text
     assert "<td>wrench</td>" not in text
+
+
+# ------------------------------------------------------------ the calibrated effort model
+def test_the_calibrated_model_finds_the_gains_from_the_arms_own_weight(
+        rec: dict[str, Path]) -> None:
+    """Oracle: the nominal robot's efforts divided by known gains (``TRUE_OVER_RECORDED``),
+    recorded as currents would be. The calibrated model fits recorded / URDF torque on the
+    joints that carry the arm from the unloaded run alone (no reference) and takes the box's
+    mass through them; the URDF route with the same 10 % gain prior is ~14 % low. What is
+    left: on this 10 s excitation J3's gain trades off against its offset (0.953 of the
+    truth on the unscaled run, measured), which the 5 % std covers."""
+    ident = identify_payload(rec["pay_k"], calibration=rec["cal_k"], source="effort",
+                             gain_std=0.1, effort_model="calibrated")
+    cal = ident.calibrated
+    assert cal["effort_model"] == "calibrated" and {2, 3} <= set(cal["gain_joints"])
+    for j in (2, 3):
+        assert abs(cal["gain"][str(j)] * TRUE_OVER_RECORDED[j - 1] - 1) < 0.06, cal["gain"]
+        assert cal["payload_gain"][str(j)] == cal["gain"][str(j)]
+        assert 0.05 <= cal["gain_std"][str(j)] < 0.1
+    assert cal["gain_std"]["1"] == pytest.approx(0.1)  # not fitted: the constants' std
+    assert abs(float(ident.parameters.mass) / PAYLOAD_KG - 1) < 0.06
+    assert abs(_z(ident, PAYLOAD_KG)) < 3
+    plain = identify_payload(rec["pay_k"], calibration=rec["cal_k"], source="effort",
+                             gain_std=0.1, allow_uncertain_gains=True)
+    assert float(plain.parameters.mass) / PAYLOAD_KG - 1 < -0.1
+
+
+def test_the_calibrated_model_keeps_constants_surer_than_the_weight(
+        rec: dict[str, Path]) -> None:
+    """Efforts recorded as torques (gain std 0): the gains the weight gives serve the arm's
+    model only; the payload's torques keep the constants (payload gain 1)."""
+    auto = identify_payload(rec["pay"], calibration=rec["cal"], source="effort")
+    assert auto.calibrated["effort_model"] == "urdf"  # auto: efforts recorded as torques
+    ident = identify_payload(rec["pay"], calibration=rec["cal"], source="effort",
+                             effort_model="calibrated")
+    assert set(ident.calibrated["payload_gain"].values()) == {1.0}
+    assert abs(float(ident.parameters.mass) / PAYLOAD_KG - 1) < 0.05
+    assert abs(_z(ident, PAYLOAD_KG)) < 3
+    empty = identify_payload(rec["refcal"], calibration=rec["cal"], source="effort",
+                             effort_model="calibrated")
+    assert abs(float(empty.parameters.mass)) < 3 * float(empty.result.std[0])
+
+
+def test_the_calibrated_model_fixes_the_perturbed_unit_without_a_reference(
+        unit: dict[str, Path]) -> None:
+    """The perturbed unit (gains, load friction, links, Stribeck, ripple), currents times
+    the datasheet's constants, no reference: the URDF route is ~16 % high (measured), the
+    calibrated model within 6 % (+4.4 % measured) with |z| < 3, J3's gain near the
+    unit's."""
+    old = identify_payload(unit["pay"], calibration=unit["cal"], source="effort",
+                           allow_uncertain_gains=True, effort_model="urdf")
+    assert float(old.parameters.mass) / PAYLOAD_KG - 1 > 0.1
+    ident = identify_payload(unit["pay"], calibration=unit["cal"], source="effort")
+    assert ident.calibrated["effort_model"] == "calibrated"  # auto: currents x constants
+    assert abs(float(ident.parameters.mass) / PAYLOAD_KG - 1) < 0.06
+    assert abs(_z(ident, PAYLOAD_KG)) < 3
+    true = read_dataset(unit["pay"]).metadata.extra["plant_true"]["torque_gain"]
+    assert abs(ident.calibrated["gain"]["3"] / true[2] - 1) < 0.05
+    assert any("drive gains from the arm's own weight" in n for n in ident.notes)
+    d = ident.to_dict()
+    assert d["calibrated"]["held_out_rms_Nm"]
+    assert d["fit_quality"]["route"] == "effort_calibrated"
+    assert ident.result.extra_names == tuple(
+        f"load_friction_change_{j}" for j in ident.calibrated["gain_joints"])
+
+
+def test_the_calibrated_model_takes_a_references_gains(unit: dict[str, Path]) -> None:
+    ident = identify_payload(unit["pay"], calibration=unit["cal"], source="effort",
+                             effort_model="calibrated", reference=unit["ref"],
+                             reference_mass=REFERENCE_KG,
+                             reference_calibration=unit["refcal"])
+    cal = ident.calibrated
+    assert cal["method"] == "paired difference"
+    for j in cal["calibrated_joints"]:  # the reference's joints: their gain is its
+        assert cal["payload_gain"][str(j)] == 1.0
+    assert abs(float(ident.parameters.mass) / PAYLOAD_KG - 1) < 0.05
+    assert abs(_z(ident, PAYLOAD_KG)) < 3
+
+
+@pytest.mark.parametrize(("extra", "match"), [
+    (["--source", "wrench"], "--effort-model: 'calibrated' is a model of the joint efforts"),
+    (["--source", "effort", "--method", "tls"], "--method: the calibrated effort model"),
+])
+def test_the_calibrated_model_refuses_what_it_cannot_do_in_one_line(
+        rec: dict[str, Path], capsys: pytest.CaptureFixture[str], extra: list[str],
+        match: str) -> None:
+    from torch_payload.cli import main
+
+    argv = ["identify", "--data", str(rec["pay"]), "--calibration", str(rec["cal"]),
+            "--effort-model", "calibrated", *extra]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and match in err[0], err
+
+
+def test_the_calibrated_model_needs_a_calibration_it_can_halve(
+        rec: dict[str, Path], tmp_path: Path) -> None:
+    ds = read_dataset(rec["cal"])
+    short = tmp_path / "short.parquet"
+    write_dataset(ds.frame.iloc[:300].reset_index(drop=True), ds.metadata, short)
+    with pytest.raises(ValueError, match=r"^--calibration: expected a robot-alone recording "
+                       r"of at least 400 samples .* found 300"):
+        identify_payload(rec["pay"], calibration=short, source="effort",
+                         effort_model="calibrated")

@@ -284,10 +284,13 @@ def test_rtde_import_without_rests_is_lossless(truth: dict[str, Truth], tmp_path
     for source in ("wrench", "effort"):
         # (the import read currents with given constants: the gains' uncertainty would
         # refuse the effort route; the estimates are what is compared here)
+        # (one effort model for both: by default currents take the calibrated one)
         got = identify_payload(ds["payload"], calibration=ds["calibration"], robot=URDF,
-                               source=source, filtering="signals", allow_uncertain_gains=True)
+                               source=source, filtering="signals", allow_uncertain_gains=True,
+                               effort_model="urdf")
         want = identify_payload(direct["payload"], calibration=direct["calibration"],
-                                robot=URDF, source=source, filtering="signals")
+                                robot=URDF, source=source, filtering="signals",
+                                effort_model="urdf")
         torch.testing.assert_close(got.parameters.phi, want.parameters.phi, rtol=1e-8,
                                    atol=1e-10)
     got = identify_payload(ds["payload"], calibration=ds["calibration"], robot=URDF)

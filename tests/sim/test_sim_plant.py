@@ -115,7 +115,15 @@ def test_estimators_do_not_read_the_plants_truth(tmp_path: Path) -> None:
         kw = {"allow_uncertain_gains": True} if source == "effort" else {}
         with_truth = identify_payload(pay, calibration=cal, source=source, **kw)
         without = identify_payload(scrub(pay), calibration=scrub(cal), source=source, **kw)
-        assert torch.equal(with_truth.parameters.phi, without.parameters.phi)
+        if source == "wrench":
+            assert torch.equal(with_truth.parameters.phi, without.parameters.phi)
+        else:
+            # the calibrated effort model (currents: the default) differs from call to call
+            # in the last bits, the same file twice too (4e-15 measured; the cause is not
+            # found: its prior's fit and the isolation alone repeat exactly); what reading
+            # the truth would change is many orders above that
+            torch.testing.assert_close(with_truth.parameters.phi, without.parameters.phi,
+                                       rtol=1e-12, atol=1e-13)
         assert without.truth is None and with_truth.truth is not None
 
 

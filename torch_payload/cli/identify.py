@@ -42,7 +42,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
             filtering=args.filtering, reference=args.reference,
             reference_mass=args.reference_mass,
             reference_calibration=args.reference_calibration, gain_std=args.gain_std,
-            allow_uncertain_gains=args.allow_uncertain_gains)
+            allow_uncertain_gains=args.allow_uncertain_gains, effort_model=args.effort_model)
     except (DatasetError, IdentificationError, FileNotFoundError, ValueError) as err:
         raise CommandError(str(err).replace("\n", " ")) from err
     if args.json:
@@ -89,6 +89,13 @@ def _add_identify(sub: Any) -> None:
                    help="effort source without --reference: give the estimate even where "
                         "the uncalibrated gains alone leave the mass more than 5 %% "
                         "uncertain (refused by default)")
+    p.add_argument("--effort-model", default="auto", choices=("auto", "urdf", "calibrated"),
+                   help="effort source: urdf (friction, link corrections and the payload in "
+                        "one solve over both recordings, the gains as given), calibrated "
+                        "(the robot alone calibrated on --calibration first, its drive gains "
+                        "from the arm's own weight; then the payload isolated through it, "
+                        "the model's held-out error in the std) or auto (default: calibrated "
+                        "for currents times torque constants, urdf for torques)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_identify)
 

@@ -347,6 +347,7 @@ def identify_payload(
     reference_calibration: Dataset | str | Path | None = None,
     gain_std: float | None = None,
     allow_uncertain_gains: bool = False,
+    effort_model: str = "auto",
 ) -> Identified:
     """Identify what the robot holds in ``data``.
 
@@ -377,6 +378,15 @@ def identify_payload(
             where the uncalibrated gains alone leave its mass more uncertain than
             :data:`GAIN_REFUSAL_SHARE` of itself (default: refused, saying what would
             calibrate them).
+        effort_model: effort source: ``"urdf"`` (the friction, the links' corrections and
+            the payload in one least-squares problem over both recordings, the gains as
+            given or as the reference calibrates them), ``"calibrated"`` (the robot
+            alone calibrated on ``calibration`` first, its drive gains from the arm's own
+            weight, then the payload isolated through it with the model's held-out error
+            in the std: :mod:`~torch_payload.usecases.effort_calibrated`; ``method`` ols
+            only) or ``"auto"`` (the default: ``calibrated`` for efforts imported as
+            currents times torque constants, ``urdf`` for efforts recorded as torques;
+            :func:`~torch_payload.usecases.effort_calibrated.resolve_effort_model`).
 
     Returns:
         :class:`Identified`, with ``body`` "payload" (with calibration) or "effective".
@@ -398,6 +408,19 @@ def identify_payload(
             raise ValueError(f"--source: {name} has no {source} signal (imported with "
                              f"{source} source {recorded!r}: the columns are zeros); use the "
                              "other --source")
+    from torch_payload.usecases.effort_calibrated import EFFORT_MODELS, resolve_effort_model
+
+    if effort_model not in (*EFFORT_MODELS, "auto"):
+        raise ValueError(f"--effort-model: expected one of auto, {', '.join(EFFORT_MODELS)}, "
+                         f"got {effort_model!r}")
+    if effort_model not in ("urdf", "auto") and source != "effort":
+        raise ValueError(f"--effort-model: {effort_model!r} is a model of the joint efforts; "
+                         "use it with --source effort")
+    if source == "effort":
+        effort_model = resolve_effort_model(effort_model, ds, method)
+    if effort_model == "calibrated" and method != "ols":
+        raise ValueError(f"--method: the calibrated effort model isolates the payload by "
+                         f"least squares (ols), got {method!r}")
     if source == "effort" and cal is None:
         raise ValueError("--calibration: the effort source needs a gripper-only recording to "
                          "calibrate the robot's friction; pass --calibration FILE.parquet")
@@ -466,83 +489,59 @@ def identify_payload(
                          "the poles; Gazebo's default world 9.8)")
     else:
         assert sig_cal is not None
-        dyn = _robot_dynamics(text, base_frame, sensor_frame)
+        # (the calibrated model has its own chain: the URDF route's is built only for it and
+        # for a reference)
+        dyn = (_robot_dynamics(text, base_frame, sensor_frame)
+               if effort_model == "urdf" or ref_ds is not None else None)
         gstd = torch.full((6,), gain_std_default(ds) if gain_std is None else float(gain_std),
                           dtype=torch.float64)
         calibrated = {}
+        scale = torch.ones(6, dtype=torch.float64)
         if ref_ds is not None:
-            from torch_payload.usecases.drive_gains import paired_gains
-
-            # Step 1, the drive gains on the reference. From the loaded / unloaded
-            # difference when the two are the same motion (the robot's own torques cancel);
-            # else on the reference alone with the URDF's links: with the links'
-            # corrections free as well, a gain trades off against them (a joint's torque
-            # scaled is nearly a change of the links' parameters) and comes out biased
-            # even on noise-free data.
-            alone = cal if ref_cal is None else ref_cal
-            assert alone is not None  # the effort source needs a calibration
-            paired = paired_gains(dyn, ref_ds, alone, float(reference_mass or 0.0),
-                                  cutoff_hz=cutoff_hz, min_mass_share=GAIN_MIN_MASS_SHARE,
-                                  ripple_frequencies=(_ripple_frequencies()[1].numpy()
-                                                      if RIPPLE else None))
-            if paired is not None:
-                calibrated = paired.to_dict()
-                notes.append(
-                    f"drive gains from the difference of the reference and its robot-alone "
-                    f"recording, the same motion ({1000 * paired.q_rms_rad:.2f} mrad rms "
-                    f"apart after a {paired.shift_s:+.3f} s shift)")
-            else:
-                ref_recs = [_EffortRecording(
-                    sig_cal if ref_cal is None else preprocess(
-                        ref_cal, cutoff_hz=cutoff_hz, filtering=filtering), None, 0),
-                    _EffortRecording(preprocess(ref_ds, cutoff_hz=cutoff_hz,
-                                                filtering=filtering), "reference", 0)]
-                step1 = _effort_solve(dyn, ref_recs, method, False, lags,
-                                      reference_mass=reference_mass)
-                calibrated = {"method": "reference with the URDF's links", **step1.gains}
-                notes.append("the reference and its robot-alone recording are not the same "
-                             "motion: the drive gains were fitted with the URDF's links, "
-                             "so the URDF's errors enter them; record the reference as a "
-                             "loaded / unloaded pair of one motion")
-            scale = torch.ones(6, dtype=torch.float64)
-            weak = {j: v for j, v in calibrated.get("scale", {}).items()
-                    if calibrated["scale_std"][j] / v > GAIN_MAX_STD}
-            for j, v in calibrated.get("scale", {}).items():
-                if j not in weak:
-                    scale[int(j) - 1] = v
-                    gstd[int(j) - 1] = calibrated["scale_std"][j] / v
-            if weak:
-                calibrated["not_calibrated"] = {
-                    j: f"its reference estimate {v:.3f} +- {calibrated['scale_std'][j]:.3f} "
-                       f"is too uncertain (> {100 * GAIN_MAX_STD:g} %): its constant is kept"
-                    for j, v in weak.items()}
-            calibrated["calibrated_joints"] = [int(j) for j in calibrated.get("scale", {})
-                                               if j not in weak]
-            calibrated["scale"] = {j: v for j, v in calibrated.get("scale", {}).items()
-                                   if j not in weak}
+            assert cal is not None and dyn is not None  # (the effort source needs a cal.)
+            calibrated, scale = _reference_gains(
+                dyn, ref_ds, cal if ref_cal is None else ref_cal, sig_cal, ref_cal,
+                float(reference_mass or 0.0), gstd, cutoff_hz, filtering, method, lags, notes)
             sig = dataclasses.replace(sig, effort=sig.effort * scale)
             sig_cal = dataclasses.replace(sig_cal, effort=sig_cal.effort * scale)
-        recs = [_EffortRecording(sig_cal, None, 0), _EffortRecording(sig, "target", 0)]
-        solved = _effort_solve(dyn, recs, method, calibrate_links, lags, gain_std=gstd)
-        res, vc = solved.result, solved.coulomb_velocity
-        fit_quality = _effort_fit_quality(ds, dyn, [sig_cal, sig], res, vc, cutoff_hz)
-        calibrated = {**calibrated, **{k: v for k, v in solved.gains.items()
-                                       if k != "calibrated_joints"}}
-        coulomb = "sign(qd)" if vc == 0 else f"tanh(qd / {vc:g} rad/s)"
-        harmonics = _ripple_frequencies()[0] if RIPPLE else ()  # (the prior's module: only then)
-        notes.append("robot model: the URDF's rigid-body dynamics (links, gripper, rotor "
-                     f"inertia) with per-joint viscous + Coulomb friction ({coulomb}, the "
-                     "smoothing with the smallest residual)"
-                     + (" and corrections to the links' identifiable inertial parameters"
-                        if calibrate_links else "")
-                     + (", a torque ripple at harmonics "
-                        f"{harmonics[0]}-{harmonics[-1]} of the "
-                        "motor angle (RIPPLE)" if RIPPLE else "")
-                     + " identified from the calibration and payload recordings together")
+        if effort_model == "calibrated":
+            from torch_payload.usecases.effort_calibrated import identify_calibrated
+
+            assert cal is not None  # the effort source needs a calibration
+            found = identify_calibrated(
+                ds, cal, text, base_frame, sensor_frame, cutoff_hz=cutoff_hz, gain_std=gstd,
+                reference_scale=scale,
+                reference_joints=list(calibrated.get("calibrated_joints", [])))
+            res, fit_quality = found.result, found.fit_quality
+            calibrated = {**calibrated, **found.calibrated}
+            notes.extend(found.notes)
+        else:
+            assert dyn is not None
+            recs = [_EffortRecording(sig_cal, None, 0), _EffortRecording(sig, "target", 0)]
+            solved = _effort_solve(dyn, recs, method, calibrate_links, lags, gain_std=gstd)
+            res, vc = solved.result, solved.coulomb_velocity
+            fit_quality = _effort_fit_quality(ds, dyn, [sig_cal, sig], res, vc, cutoff_hz)
+            calibrated = {**calibrated, "effort_model": "urdf",
+                          **{k: v for k, v in solved.gains.items()
+                             if k != "calibrated_joints"}}
+            coulomb = "sign(qd)" if vc == 0 else f"tanh(qd / {vc:g} rad/s)"
+            # (the prior's module: imported only then)
+            harmonics = _ripple_frequencies()[0] if RIPPLE else ()
+            notes.append("robot model: the URDF's rigid-body dynamics (links, gripper, rotor "
+                         f"inertia) with per-joint viscous + Coulomb friction ({coulomb}, the "
+                         "smoothing with the smallest residual)"
+                         + (" and corrections to the links' identifiable inertial parameters"
+                            if calibrate_links else "")
+                         + (", a torque ripple at harmonics "
+                            f"{harmonics[0]}-{harmonics[-1]} of the "
+                            "motor angle (RIPPLE)" if RIPPLE else "")
+                         + " identified from the calibration and payload recordings together")
         if calibrated.get("calibrated_joints"):
             scales = ", ".join(f"J{j} {v:.4f}" for j, v in calibrated["scale"].items())
             notes.append(f"drive gains calibrated on the reference ({reference_mass:g} kg): "
                          f"true torque / recorded effort = {scales}")
+        elif ref_ds is None and float(gstd.max()) > 0 and effort_model == "calibrated":
+            _refuse_uncertain_gains(res, calibrated, float(gstd.max()), allow_uncertain_gains)
         elif ref_ds is None and float(gstd.max()) > 0:
             _refuse_uncertain_gains(res, calibrated, float(gstd.max()), allow_uncertain_gains)
             notes.append(
@@ -557,6 +556,64 @@ def identify_payload(
                       filtering=filtering, cutoff_hz=cutoff_hz, calibrated=calibrated,
                       fit_quality=fit_quality, motion=motion, static=static,
                       damping=damping)
+
+
+def _reference_gains(dyn: RobotDynamics, ref_ds: Dataset, alone: Dataset, sig_cal: Signals,
+                     ref_cal: Dataset | None, reference_mass: float, gstd: torch.Tensor,
+                     cutoff_hz: float | None, filtering: str, method: str, lags: int,
+                     notes: list[str]) -> tuple[dict[str, Any], torch.Tensor]:
+    """Step 1 of the effort route with a reference: the drive gains of the joints that the
+    reference's known mass loads, as true torque / recorded effort. Returns the record for
+    the JSON (``scale``, ``scale_std``, ``calibrated_joints``, ...) and the ``(6,)`` scale
+    (1 where not calibrated); ``gstd`` gets the calibrated joints' relative std, ``notes``
+    how they were found."""
+    from torch_payload.usecases.drive_gains import paired_gains
+
+    # From the loaded / unloaded difference when the two are the same motion (the robot's
+    # own torques cancel); else on the reference alone with the URDF's links: with the
+    # links' corrections free as well, a gain trades off against them (a joint's torque
+    # scaled is nearly a change of the links' parameters) and comes out biased even on
+    # noise-free data.
+    paired = paired_gains(dyn, ref_ds, alone, reference_mass, cutoff_hz=cutoff_hz,
+                          min_mass_share=GAIN_MIN_MASS_SHARE,
+                          ripple_frequencies=(_ripple_frequencies()[1].numpy()
+                                              if RIPPLE else None))
+    if paired is not None:
+        calibrated = paired.to_dict()
+        notes.append(
+            f"drive gains from the difference of the reference and its robot-alone "
+            f"recording, the same motion ({1000 * paired.q_rms_rad:.2f} mrad rms "
+            f"apart after a {paired.shift_s:+.3f} s shift)")
+    else:
+        ref_recs = [_EffortRecording(
+            sig_cal if ref_cal is None else preprocess(
+                ref_cal, cutoff_hz=cutoff_hz, filtering=filtering), None, 0),
+            _EffortRecording(preprocess(ref_ds, cutoff_hz=cutoff_hz, filtering=filtering),
+                             "reference", 0)]
+        step1 = _effort_solve(dyn, ref_recs, method, False, lags,
+                              reference_mass=reference_mass)
+        calibrated = {"method": "reference with the URDF's links", **step1.gains}
+        notes.append("the reference and its robot-alone recording are not the same "
+                     "motion: the drive gains were fitted with the URDF's links, "
+                     "so the URDF's errors enter them; record the reference as a "
+                     "loaded / unloaded pair of one motion")
+    scale = torch.ones(6, dtype=torch.float64)
+    weak = {j: v for j, v in calibrated.get("scale", {}).items()
+            if calibrated["scale_std"][j] / v > GAIN_MAX_STD}
+    for j, v in calibrated.get("scale", {}).items():
+        if j not in weak:
+            scale[int(j) - 1] = v
+            gstd[int(j) - 1] = calibrated["scale_std"][j] / v
+    if weak:
+        calibrated["not_calibrated"] = {
+            j: f"its reference estimate {v:.3f} +- {calibrated['scale_std'][j]:.3f} "
+               f"is too uncertain (> {100 * GAIN_MAX_STD:g} %): its constant is kept"
+            for j, v in weak.items()}
+    calibrated["calibrated_joints"] = [int(j) for j in calibrated.get("scale", {})
+                                       if j not in weak]
+    calibrated["scale"] = {j: v for j, v in calibrated.get("scale", {}).items()
+                           if j not in weak}
+    return calibrated, scale
 
 
 @lru_cache(maxsize=4)
@@ -737,7 +794,7 @@ class FitQuality:
     chi2_reduced: float
     fired: bool
     scale: float
-    #: the route: "wrench" (axes fx..tz) or "effort" (joints J1..J6)
+    #: the route: "wrench" (axes fx..tz), "effort" or "effort_calibrated" (joints J1..J6)
     route: str = "wrench"
 
     @property
@@ -751,6 +808,15 @@ class FitQuality:
     def verdict(self) -> str:
         axes = ", ".join(f"{a} {r:.1f}x" for a, r in zip(self.axes, self.ratio, strict=True)
                          if r > MISFIT_RATIO)
+        if self.fired and self.route == "effort_calibrated":
+            return (f"verdict: the robot model (the URDF's rigid bodies, friction, the "
+                    f"corrections calibrated on the robot alone) does not explain these "
+                    f"efforts: the residual is {axes} the noise expected "
+                    f"({self.noise_source}); something the model lacks moves the joints. The "
+                    "std holds the residuals' Newey–West and the model's error held out on "
+                    "the calibration recording; an error that the payload brings and the "
+                    "robot alone did not show is not in it: check the estimate against a "
+                    "reference of known mass (--reference)")
         if self.fired and self.route == "effort":
             return (f"verdict: the robot model (the URDF's rigid bodies, friction, the "
                     f"calibrated corrections) does not explain these efforts: the residual is "
@@ -1557,8 +1623,11 @@ def _refuse_uncertain_gains(res: IdentificationResult, calibrated: dict[str, Any
         f"+-{from_gains:.3g} kg ({100 * from_gains / abs(mass):.1f} %) uncertain around "
         f"{mass:.4g} kg, more than {100 * GAIN_REFUSAL_SHARE:g} %; give a loaded recording of "
         "known mass (--reference FILE --reference-mass KG), import the currents with the "
-        "controller's own constants (--torque-constants controller), pass --gain-std if the "
-        "constants were measured, or --allow-uncertain-gains for this estimate anyway")
+        "controller's own constants (--torque-constants controller), "
+        + ("" if calibrated.get("effort_model") == "calibrated" else
+           "calibrate the gains on the arm's own weight (--effort-model calibrated), ")
+        + "pass --gain-std if the constants were measured, or --allow-uncertain-gains for "
+        "this estimate anyway")
 
 
 def gain_std_default(ds: Dataset) -> float:

@@ -1,0 +1,452 @@
+r"""The effort route through the calibrated robot model (``identify --source effort
+--effort-model calibrated``): the payload of a joint-effort recording, with the robot alone
+learnt from its calibration recording first.
+
+The other effort route (``--effort-model urdf``, :mod:`~torch_payload.usecases.identify`)
+solves the payload, the friction and the links' corrections in one least-squares problem
+over both recordings, with the drive gains as given. Here the work is split as the
+study's serial isolation splits it:
+
+1. The robot alone: a :class:`~torch_payload.models.RigidBodyPrior` calibrated on the
+   calibration recording (:meth:`~torch_payload.models.RigidBodyPrior.calibrate`, its
+   default terms: per-joint friction with its shape through zero speed, rotor inertia,
+   offset, load-dependent friction, and the drive gain ``g_j`` of the joints that carry the
+   arm's weight, from that weight: the URDF's links say what torque the weight needs, the
+   recording what effort was recorded for it).
+2. Its error, held out: the same calibration fitted on each half of the calibration
+   recording (every trajectory cut at its middle) and judged on the other half; the
+   per-joint mean square is the model's error variance (the
+   :func:`~torch_payload.usecases.effort_isolation.isolate_payload` std's part (c)).
+3. The payload: :func:`~torch_payload.usecases.effort_isolation.isolate_payload` of the
+   payload recording through the model (whole phi, Newey–West over its residuals, the
+   model's error and the gains' uncertainty), the payload's joint torques
+   :math:`\tau_p = Y_p \phi` scaled as the model scales the arm's: through the joint's
+   drive gain and its load-dependent friction,
+
+   .. math:: y_j - \hat y_j = \big(g_j + \mu_j t_j\, s_j\big)\, \tau_{p,j} + e_j,
+             \qquad s_j = \frac{|\tau_{rb,j} + \tau_{p,j}| - |\tau_{rb,j}|}{\tau_{p,j}}
+
+   (the secant of the friction's :math:`|\tau|`, from the estimate before: :data:`PASSES`
+   passes starting at :math:`\mathrm{sign}(\tau_{rb,j})`). A reference of known mass
+   (``--reference``) replaces ``g_j`` by what it calibrated, for the joints it calibrated.
+   On the joints that carry the arm (those with a weight gain) the change
+   :math:`\delta\mu_j` of the load-dependent friction is fitted beside the payload
+   (:data:`FRICTION_CHANGE`; the result's extra unknowns ``load_friction_change_j``): from
+   the robot alone :math:`\mu_j` is weakly told apart from the Coulomb friction where the
+   arm's torque varies little (the simulated perturbed units' J3: 0.010-0.049 for
+   0.035-0.079; one-off 2026-12-18). With it the five units' reference cases went from
+   -4.6 ... +0.9 % to -3.7 ... +1.1 % (``benchmarks/perturbed_reference.py``), the real
+   halves' from -0.9 / +0.9 % to -0.5 / +0.6 % (one-off).
+
+The payload's drive gains: a reference's where it calibrated them (std its own); else the
+arm's weight's where it was fitted and the constants are less sure than that gain (std
+:data:`CALIBRATED_GAIN_STD`, the weight's gain being as right as the URDF's link masses,
+and the spread of the gains fitted on the two halves, :attr:`RobotModel.gain_spread`, in
+quadrature); else the constants (std the constants' default,
+:func:`~torch_payload.usecases.identify.gain_std_default`, or ``--gain-std``: 0 for
+efforts recorded as torques, whose arm-weight gain then only serves the arm's model).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from torch_payload.datasets import Dataset
+from torch_payload.models.prior import DEFAULT_CALIBRATION_TERMS
+from torch_payload.rigid_body import InertialParameters
+from torch_payload.rigid_body.identification import IdentificationResult
+
+__all__ = ["CALIBRATED_GAIN_STD", "EFFORT_MODELS", "CalibratedEffort", "RobotModel",
+           "fit_robot_model", "identify_calibrated", "resolve_effort_model"]
+
+#: ``identify --effort-model``: ``urdf`` (one joint solve with the URDF's links and the
+#: gains as given) or ``calibrated`` (this module).
+EFFORT_MODELS: tuple[str, ...] = ("urdf", "calibrated")
+#: Relative std of a drive gain fitted on the arm's own weight (the ``gain`` calibration
+#: term): it is as right as the URDF's link masses and centres of mass. Measured on the
+#: real UR10e's pair (``benchmarks/real_ur10e.py``, the authors' constants): the gains of
+#: J2 / J3 from the unloaded run's own weight came out 4 / 6 % below those that the known
+#: 2.805 kg payload calibrates (``--reference``, either half), J4's 4 % below and 4 %
+#: above.
+CALIBRATED_GAIN_STD: float = 0.05
+#: The load-dependent friction mu_j (Coulomb friction per N m carried) that scales the
+#: payload's torques: only a physical one, 0 <= mu_j <= this. A gear's is a few percent
+#: (the real UR10e's J2 / J3 0.06 / 0.07); the calibration also fits mu_j on joints whose
+#: arm torque is near zero, where it trades off against the friction and comes out
+#: anything (that UR10e's J6 +102, J5 -0.19), and there it would multiply the payload's
+#: small torque into nonsense.
+LOAD_FRICTION_MAX: float = 0.3
+#: Scale the payload's torques by the calibrated load-dependent friction (module doc).
+LOAD_FRICTION: bool = True
+#: Fit the change of the load-dependent friction's mu_j on the joints that carry the arm
+#: (those with a weight gain) beside the payload: mu from the robot alone is weakly told
+#: apart from the Coulomb friction where the arm's torque varies little.
+FRICTION_CHANGE: bool = True
+#: The robot model's calibration terms (:data:`~torch_payload.models.prior.CALIBRATION_TERMS`).
+TERMS: tuple[str, ...] = DEFAULT_CALIBRATION_TERMS
+#: Isolation passes with the load-dependent friction: the first at sign(tau_rb), then at the
+#: secant of the estimate before. On the real UR10e's pair a third pass moved the mass by
+#: less than 0.001 g (one-off, 2026-12-18; the secant is nearly the sign where the
+#: payload's torque is small beside the arm's).
+PASSES: int = 2
+
+
+@dataclass(frozen=True)
+class RobotModel:
+    """The robot alone, calibrated (module doc, steps 1-2).
+
+    Attributes:
+        prior: the calibrated :class:`~torch_payload.models.RigidBodyPrior`.
+        held_out_rms: ``(6,)`` [N m] each joint's rms on the held-out halves.
+        rows: calibration rows; ``folds``: rows of each half.
+        gain_halves: the gains fitted on each half.
+    """
+
+    prior: Any
+    held_out_rms: torch.Tensor
+    rows: int
+    folds: tuple[int, int]
+    gain_halves: tuple[torch.Tensor, torch.Tensor]
+
+    @property
+    def gain_spread(self) -> torch.Tensor:
+        """``(6,)`` the fitted gains' statistical std from the halves: each half's gain has
+        some std s, their difference sqrt(2) s, the whole recording's about s / sqrt(2),
+        so ``|g_a - g_b| / 2`` (a two-sample estimate: rough, but from the data; where the
+        motion hardly varies a joint's weight torque its gain trades off against the
+        joint's offset and rotor inertia, and this is what shows it)."""
+        return (self.gain_halves[0] - self.gain_halves[1]).abs() / 2
+
+    @property
+    def gain(self) -> torch.Tensor:
+        """``(6,)`` the fitted drive gains (1 where not fitted)."""
+        return self.prior.rigid_body_gain.detach().clone()
+
+    @property
+    def gain_joints(self) -> list[int]:
+        """The joints (1-based) whose gain was fitted."""
+        return list(self.prior.calibration.get("gain_joints", []))
+
+    def predict(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """:class:`~torch_payload.usecases.effort_isolation.EffortPredictor`: the prior's
+        efforts and the held-out mean square as a constant variance."""
+        with torch.no_grad():
+            mean = self.prior(x)
+        return mean, self.held_out_rms.square().expand_as(mean).clone()
+
+
+def resolve_effort_model(effort_model: str, ds: Dataset, method: str = "ols") -> str:
+    """``identify --effort-model auto``'s choice: ``calibrated`` for efforts imported as
+    currents times torque constants (a real robot's: the drive gains are not known, and
+    the arm's own weight calibrates them; on the real UR10e's pair this route is within
+    0.6 % with a reference and 4.9 % without, against 2.2 % and 15 % for ``urdf``,
+    ``benchmarks/real_ur10e.py``), ``urdf`` for efforts recorded as torques (a
+    simulation's, RTDE's torque: the gains are 1, and the joint solve over both recordings
+    is the more accurate there: the nominal UR5's 1.2 kg box on 10 s excitations within
+    0.4 % against 2.9 %, one-off 2026-12-18), and ``urdf`` for a ``method`` other than
+    ols. An explicit choice is kept."""
+    if effort_model != "auto":
+        return effort_model
+    from torch_payload.usecases.identify import gain_std_default
+
+    return "calibrated" if gain_std_default(ds) > 0 and method == "ols" else "urdf"
+
+
+def _xy(frame: Any, fs: Any) -> tuple[torch.Tensor, torch.Tensor]:
+    x = torch.from_numpy(frame[list(fs.inputs)].to_numpy("float64", copy=True))
+    y = torch.from_numpy(frame[list(fs.targets)].to_numpy("float64", copy=True))
+    return x, y
+
+
+def _halves(frame: Any) -> np.ndarray:
+    """``True`` for the rows in the first half (by sample) of their trajectory."""
+    tid = frame["trajectory_id"].to_numpy()
+    first = np.zeros(len(tid), dtype=bool)
+    for k in np.unique(tid):
+        rows = np.flatnonzero(tid == k)
+        first[rows[: len(rows) // 2]] = True
+    return first
+
+
+def fit_robot_model(cal: Dataset, urdf: str, base_frame: str, sensor_frame: str
+                    ) -> RobotModel:
+    """Steps 1-2 of the module doc on the calibration recording ``cal``.
+
+    Raises:
+        ValueError: a calibration recording too short to be halved (names it)."""
+    from torch_payload.models import RigidBodyPrior, resolve_features
+
+    fs = resolve_features("effort")
+    frame = cal.frame
+    first = _halves(frame)
+    n_a, n_b = int(first.sum()), int((~first).sum())
+    if min(n_a, n_b) < 200:
+        raise ValueError(f"--calibration: expected a robot-alone recording of at least 400 "
+                         f"samples (halved to judge the model on rows it was not fitted to), "
+                         f"found {len(frame)}")
+    x, y = _xy(frame, fs)
+    built = RigidBodyPrior(fs, urdf, base_frame=base_frame, sensor_frame=sensor_frame)
+    prior = copy.deepcopy(built)  # (a copy, not a second build: parsing costs more)
+    prior.calibrate(x, y, terms=TERMS)
+    sq = torch.zeros(6, dtype=torch.float64)
+    gains = []
+    for fit_rows in (first, ~first):
+        half = copy.deepcopy(built)
+        sel = torch.from_numpy(fit_rows)
+        half.calibrate(x[sel], y[sel], terms=TERMS)
+        gains.append(half.rigid_body_gain.clone())
+        with torch.no_grad():
+            sq = sq + (half(x[~sel]) - y[~sel]).square().mean(0)
+    return RobotModel(prior=prior, held_out_rms=(sq / 2).sqrt(), rows=len(frame),
+                      folds=(n_a, n_b), gain_halves=(gains[0], gains[1]))
+
+
+class _PayloadTorque:
+    """The payload's joint torques as the model records them (module doc, step 3): the
+    chain's payload regressor times ``gain + load friction`` per row and joint."""
+
+    def __init__(self, prior: Any, gain: torch.Tensor, load_friction: bool,
+                 friction_joints: tuple[int, ...] = ()) -> None:
+        self.prior = prior
+        self.gain = gain
+        self.load_friction = load_friction
+        self.friction_joints = friction_joints  # 0-based joints with a column d mu_j
+        self.phi: torch.Tensor | None = None  # the estimate of the pass before
+
+    def payload_regressor(self, q: torch.Tensor, qd: torch.Tensor, qdd: torch.Tensor
+                          ) -> torch.Tensor:
+        from torch_payload.kinematics.dynamics import coulomb_term
+
+        Y = self.prior.payload_regressor(q, qd, qdd).to(torch.float64)  # (N, 6, 10)
+        scale = self.gain.expand(q.shape[0], 6)
+        mu = self.prior.load_friction
+        mu = torch.where((mu >= 0) & (mu <= LOAD_FRICTION_MAX), mu, torch.zeros_like(mu))
+        if self.load_friction and bool(mu.any()):
+            tau_rb = self.prior.chain_torques(self.prior.chain_state(q, qd, qdd))
+            if self.phi is None:
+                s = torch.sign(tau_rb)
+            else:
+                tau_p = Y @ self.phi[:10]
+                small = tau_p.abs() < 1e-9
+                s = torch.where(small, torch.sign(tau_rb),
+                                ((tau_rb + tau_p).abs() - tau_rb.abs())
+                                / torch.where(small, torch.ones_like(tau_p), tau_p))
+            scale = scale + mu * coulomb_term(qd, self.prior.coulomb_velocity) * s
+        out = Y * scale[..., None]
+        if self.friction_joints and self.phi is not None:
+            tau_rb = self.prior.chain_torques(self.prior.chain_state(q, qd, qdd))
+            tau_p = Y @ self.phi[:10]
+            t = coulomb_term(qd, self.prior.coulomb_velocity)
+            extra = torch.zeros(*out.shape[:-1], len(self.friction_joints), dtype=out.dtype)
+            for k, j in enumerate(self.friction_joints):
+                # the payload's share of mu_j |tau_j| t_j: d mu_j times it
+                extra[:, j, k] = t[:, j] * ((tau_rb[:, j] + tau_p[:, j]).abs()
+                                            - tau_rb[:, j].abs())
+            out = torch.cat((out, extra), -1)
+        return out
+
+
+@dataclass(frozen=True)
+class CalibratedEffort:
+    """What :func:`identify_calibrated` found: the ``result`` (phi of the payload, its
+    covariance), the ``calibrated`` record for the JSON, the ``notes`` and the
+    ``fit_quality`` (:class:`~torch_payload.usecases.identify.FitQuality`)."""
+
+    result: IdentificationResult
+    calibrated: dict[str, Any]
+    notes: list[str]
+    fit_quality: Any
+
+
+def identify_calibrated(ds: Dataset, cal: Dataset, urdf: str, base_frame: str,
+                        sensor_frame: str, *, cutoff_hz: float | None, gain_std: torch.Tensor,
+                        reference_scale: torch.Tensor | None = None,
+                        reference_joints: list[int] | tuple[int, ...] = (),
+                        load_friction: bool | None = None) -> CalibratedEffort:
+    """The payload of ``ds`` through the robot model calibrated on ``cal`` (module doc).
+
+    Args:
+        ds, cal: the payload and the robot-alone recordings (efforts as recorded).
+        urdf: the URDF's text; ``base_frame``, ``sensor_frame`` the chain.
+        cutoff_hz: the isolation's low-pass [Hz] (``None``: the isolation's default).
+        gain_std: ``(6,)`` relative std of each joint's drive gain: the constants' default
+            (currents times constants), the reference's own for the joints it calibrated.
+        reference_scale: ``(6,)`` true torque / recorded effort from a reference of known
+            mass (1 where it calibrated nothing), for the ``reference_joints`` (1-based):
+            both recordings' efforts are multiplied by it first, and the arm's weight
+            calibrates the gains of the other joints only.
+        load_friction: scale the payload's torques by the load-dependent friction too
+            (default :data:`LOAD_FRICTION`).
+
+    Raises:
+        ValueError: a calibration recording too short; a recording the isolation cannot
+            use (each names the input).
+    """
+    from torch_payload.usecases.effort_isolation import DEFAULT_CUTOFF_HZ, isolate_payload
+
+    load_friction = LOAD_FRICTION if load_friction is None else load_friction
+    gstd = gain_std.to(torch.float64).clone()
+    by_ref = {int(j) for j in reference_joints}
+    if by_ref:
+        assert reference_scale is not None
+        ds, cal = _scaled_efforts(ds, reference_scale), _scaled_efforts(cal, reference_scale)
+    model = fit_robot_model(cal, urdf, base_frame, sensor_frame)
+    payload_gain = model.gain
+    for j in range(1, 7):
+        own = math.hypot(CALIBRATED_GAIN_STD,
+                         float(model.gain_spread[j - 1] / model.gain[j - 1]))
+        if j in model.gain_joints and j not in by_ref and gstd[j - 1] > own:
+            gstd[j - 1] = own
+        else:  # a reference's joint (its efforts are true torques already), or one whose
+            # constant is surer than the weight's gain: the constant is kept for the payload
+            payload_gain[j - 1] = 1.0
+    fj = tuple(j - 1 for j in model.gain_joints) if FRICTION_CHANGE and load_friction else ()
+    chain = _PayloadTorque(model.prior, payload_gain, load_friction, fj)
+    cutoff = DEFAULT_CUTOFF_HZ if cutoff_hz is None else cutoff_hz
+    iso = None
+    passes = PASSES if load_friction and bool(model.prior.load_friction.any()) else 1
+    for k in range(max(passes, 2 if fj else 1)):
+        iso = isolate_payload(ds, model, chain, cutoff_hz=cutoff, gain_std=gstd,
+                              columns=10 + (len(fj) if k else 0))
+        chain.phi = iso.x
+    assert iso is not None
+    phi = InertialParameters(iso.x[:10])
+    cov = iso.covariance
+    std = cov.diagonal().clamp_min(0).sqrt()
+    names = tuple(f"load_friction_change_{j + 1}" for j in fj)
+    res = IdentificationResult(
+        parameters=phi, extra=iso.x[10:] if fj else None, extra_names=names,
+        covariance=cov, std=std,
+        condition_number=iso.condition_number, condition_number_raw=iso.condition_number,
+        rank=10 + len(fj),
+        residual_rms=iso.residual_rms, noise_std=iso.residual_rms, n_samples=iso.rows,
+        method="ols", physically_consistent=bool(phi.is_physically_consistent()),
+        unconstrained_consistent=None)
+    res = _with_warnings(res, std)
+    from_gains = float(iso.covariance_gain[0, 0].clamp_min(0).sqrt())
+    calibrated: dict[str, Any] = {
+        "effort_model": "calibrated",
+        "gain": {str(j): float(model.gain[j - 1]) for j in model.gain_joints},
+        "gain_joints": model.gain_joints,
+        "gain_halves": [g.tolist() for g in model.gain_halves],
+        "payload_gain": {str(j + 1): float(payload_gain[j]) for j in range(6)},
+        "gain_std": {str(j + 1): float(gstd[j]) for j in range(6)},
+        "mass_std_from_gains": from_gains,
+        "mass_std_model": float(iso.covariance_model[0, 0].clamp_min(0).sqrt()),
+        "mass_std_noise": float(iso.covariance_hac[0, 0].clamp_min(0).sqrt()),
+        "held_out_rms_Nm": model.held_out_rms.tolist(),
+        "calibration_rows": model.rows, "folds": list(model.folds),
+        "load_friction": model.prior.load_friction.tolist() if load_friction else None,
+        "terms": list(model.prior.calibration.get("terms", [])),
+        "bandwidth_s": iso.bandwidth / iso.rate_hz,
+        "trajectory_id": iso.trajectory_id,
+    }
+    fit = _fit_quality(ds, model, iso, cutoff)
+    gains = ", ".join(f"J{j} {float(model.gain[j - 1]):.4f}" for j in model.gain_joints)
+    notes = [
+        "robot model: the URDF's rigid bodies with friction (its shape through zero speed), "
+        "rotor inertia, offsets, load-dependent friction"
+        + (f" and drive gains from the arm's own weight ({gains}: recorded / URDF torque)"
+           if gains else "")
+        + f" calibrated on the calibration recording ({model.rows} samples); its error "
+        f"judged on held-out halves: {', '.join(f'{v:.2f}' for v in model.held_out_rms)} "
+        "N m rms (J1-J6), in the std",
+        f"the payload isolated from trajectory {iso.trajectory_id} ({iso.rows} filtered "
+        f"samples, {cutoff:g} Hz); the std sums the residuals' Newey–West "
+        f"({iso.bandwidth / iso.rate_hz:.2f} s), the model's held-out error and the gains' "
+        f"(+-{from_gains:.3g} kg of mass)",
+    ]
+    return CalibratedEffort(result=res, calibrated=calibrated, notes=notes, fit_quality=fit)
+
+
+def _with_warnings(res: IdentificationResult, std: torch.Tensor) -> IdentificationResult:
+    """``res`` with the warnings of the solver's kind: m, Jxx, Jyy, Jzz within
+    :data:`~torch_payload.rigid_body.identification.Z_WARN` std of zero, an estimate that
+    is not physically consistent."""
+    import dataclasses
+
+    from torch_payload.rigid_body import PHI_NAMES
+    from torch_payload.rigid_body.identification import Z_WARN
+
+    phi = res.parameters.phi
+    out = [f"{PHI_NAMES[j]} is not significantly identified ({float(phi[j]):.3g} +- "
+           f"{float(std[j]):.3g}): the motion hardly excited it for this model's error"
+           for j in (0, 4, 7, 9)
+           if float(std[j]) > 0 and abs(float(phi[j])) < Z_WARN * float(std[j])]
+    if not res.physically_consistent:
+        out.append("estimate is not physically consistent (its pseudo-inertia is not "
+                   "positive definite): the inertia is weakly identified from joint efforts")
+    return dataclasses.replace(res, warnings=tuple(out))
+
+
+def _scaled_efforts(ds: Dataset, scale: torch.Tensor) -> Dataset:
+    from torch_payload.datasets import EFFORT_COLUMNS
+
+    frame = ds.frame.copy()
+    frame[list(EFFORT_COLUMNS)] = frame[list(EFFORT_COLUMNS)].to_numpy() * scale.numpy()
+    return Dataset(frame, ds.metadata)
+
+
+def _fit_quality(ds: Dataset, model: RobotModel, iso: Any, cutoff_hz: float) -> Any:
+    """The residual of the isolation (filtered, per joint) beside what the efforts' noise
+    and the joint signals' noise leave through the same filter: the recording's noise model
+    where it has one, else estimated from the recording itself."""
+    from torch_payload.datasets import EFFORT_COLUMNS, QD_COLUMNS
+    from torch_payload.models import resolve_features
+    from torch_payload.signal import lowpass
+    from torch_payload.sim.noise import NoiseModel
+    from torch_payload.usecases.identify import (
+        _NOISE_SEED,
+        MISFIT_RATIO,
+        FitQuality,
+        effort_noise_from_data,
+    )
+
+    frame = ds.frame[ds.frame["trajectory_id"] == iso.trajectory_id]
+    fs = resolve_features("effort")
+    x, _ = _xy(frame, fs)
+    n = len(frame)
+    md = ds.metadata.extra.get("noise")
+    md = md if isinstance(md, dict) else {}
+    given = md.get("effort_std")
+    default = NoiseModel.from_name("realistic")
+    if isinstance(given, list) and len(given) == 6 and max(given) > 0:
+        std = torch.tensor(given, dtype=torch.float64)
+        vstd = float(md.get("velocity_std") or default.velocity_std)
+        src = f"the recording's noise model {md.get('name', '')!r}".replace(" ''", "")
+    elif md:
+        std = torch.tensor(default.effort_std, dtype=torch.float64)
+        vstd = float(md.get("velocity_std") or default.velocity_std)
+        src = (f"the recording is noise-free ({md.get('name', 'none')!r}): the realistic "
+               "model's effort noise as a floor")
+    else:
+        eff = torch.from_numpy(frame[list(EFFORT_COLUMNS)].to_numpy("float64", copy=True))
+        qd = torch.from_numpy(frame[list(QD_COLUMNS)].to_numpy("float64", copy=True))
+        std = effort_noise_from_data(eff, [n])
+        vstd = float(effort_noise_from_data(qd, [n]).max())
+        src = ("estimated from the recording itself (robust spread of the fourth difference "
+               "of its efforts and velocities: white noise and quantisation)")
+    gen = torch.Generator().manual_seed(_NOISE_SEED)
+    white = torch.randn(n, 6, generator=gen, dtype=torch.float64) * std
+    dx = torch.zeros_like(x)
+    vn = torch.randn(n, 6, generator=gen, dtype=torch.float64) * vstd
+    rate = iso.rate_hz
+    dx[:, 6:12] = vn
+    dx[:, 12:18] = torch.from_numpy(np.gradient(vn.numpy(), 1.0 / rate, axis=0))
+    with torch.no_grad():
+        dtau = model.prior(x + dx) - model.prior(x)
+    edge = max(0, (n - iso.rows) // 2)
+    expected = lowpass(white + dtau, rate, cutoff_hz, axis=0)[edge:n - edge]
+    expected = expected.square().mean(0).sqrt().clamp_min(1e-12)
+    ratio = iso.residual_rms / expected
+    return FitQuality(residual_rms=tuple(iso.residual_rms.tolist()),
+                      expected=tuple(expected.tolist()), sensor_std=tuple(std.tolist()),
+                      noise_source=src, chi2_reduced=float(ratio.square().mean()),
+                      fired=bool((ratio > MISFIT_RATIO).any()), scale=1.0,
+                      route="effort_calibrated")

@@ -10,7 +10,24 @@ from collections.abc import Sequence
 
 import torch
 
-__all__ = ["as_tensor", "check_finite", "check_shape"]
+__all__ = ["as_tensor", "broadcast_shapes", "check_finite", "check_shape"]
+
+
+def broadcast_shapes(*shapes: Sequence[int]) -> torch.Size:
+    """``torch.broadcast_shapes`` by the same rule, in plain Python: torch's goes through
+    its reference implementations, whose first call imports SymPy (0.5 s of an identify's
+    first call, measured 2026-12-18 with torch 2.13).
+
+    Raises:
+        RuntimeError: shapes that do not broadcast (as torch's)."""
+    ndim = max((len(sh) for sh in shapes), default=0)
+    out = []
+    for i in range(-ndim, 0):
+        sizes = {int(sh[i]) for sh in shapes if len(sh) >= -i} - {1}
+        if len(sizes) > 1:
+            raise RuntimeError(f"shapes {[tuple(sh) for sh in shapes]} do not broadcast")
+        out.append(sizes.pop() if sizes else 1)
+    return torch.Size(out)
 
 
 def _fmt(shape: Sequence[int | None]) -> str:

@@ -237,3 +237,24 @@ def test_mujoco_subtree_agrees_with_composition() -> None:
     s = a + b
     assert abs(model.body_subtreemass[1] - 1e-9 - float(s.mass)) < 1e-12
     np.testing.assert_allclose(data.subtree_com[1], s.com.numpy(), atol=1e-9)
+
+
+@pytest.mark.parametrize("shapes", [
+    ((), ()), ((3,), ()), ((4, 1), (3,)), ((1, 5, 1), (2, 1, 7), (7,)), ((0,), (1,)),
+    ((2, 3), (2, 3)), ((6,), (1, 6), (5, 1, 1)),
+])
+def test_broadcast_shapes_is_torchs(shapes: tuple[tuple[int, ...], ...]) -> None:
+    """Oracle: ``torch.broadcast_shapes`` (ours avoids its first call's SymPy import)."""
+    from torch_payload._validation import broadcast_shapes
+
+    assert broadcast_shapes(*shapes) == torch.broadcast_shapes(*shapes)
+
+
+def test_broadcast_shapes_refuses_as_torch_does() -> None:
+    from torch_payload._validation import broadcast_shapes
+
+    for bad in (((3,), (4,)), ((2, 3), (3, 2))):
+        with pytest.raises(RuntimeError):
+            torch.broadcast_shapes(*bad)
+        with pytest.raises(RuntimeError, match="do not broadcast"):
+            broadcast_shapes(*bad)

@@ -33,7 +33,7 @@ import pytorch_kinematics as pk
 import torch
 from numpy.typing import ArrayLike
 
-from torch_payload._validation import as_tensor
+from torch_payload._validation import as_tensor, broadcast_shapes
 from torch_payload.constants import GRAVITY
 from torch_payload.description.urdf import (
     KNOWN_TYPES,
@@ -323,7 +323,7 @@ class SensorKinematics:
         else:
             gb = as_tensor("gravity_base", gravity_base, (3,), dtype=qt.dtype, device=qt.device)
             try:
-                ok = torch.broadcast_shapes(gb.shape[:-1], batch) == batch
+                ok = broadcast_shapes(gb.shape[:-1], batch) == batch
             except RuntimeError:
                 ok = False
             if not ok:

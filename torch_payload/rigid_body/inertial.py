@@ -25,7 +25,7 @@ from typing import Any
 
 import torch
 
-from torch_payload._validation import as_tensor, check_finite, check_shape
+from torch_payload._validation import as_tensor, broadcast_shapes, check_finite, check_shape
 from torch_payload.rigid_body.rotations import matrix_to_quat, quat_to_matrix
 
 __all__ = [
@@ -183,7 +183,7 @@ class InertialParameters:
         Jc = as_tensor("inertia_com", inertia_com, (3, 3), dtype=c.dtype, device=c.device)
         m = torch.as_tensor(mass, dtype=c.dtype, device=c.device)
         check_finite("mass", m)
-        batch = torch.broadcast_shapes(m.shape, c.shape[:-1], Jc.shape[:-2])
+        batch = broadcast_shapes(m.shape, c.shape[:-1], Jc.shape[:-2])
         m, c, Jc = m.expand(batch), c.expand(*batch, 3), Jc.expand(*batch, 3, 3)
         cc = (c * c).sum(-1)[..., None, None] * _eye3(c) - c[..., :, None] * c[..., None, :]
         return cls(pack(m, m[..., None] * c, Jc + m[..., None, None] * cc))
@@ -413,7 +413,7 @@ class InertialParameters:
         """
         R = as_tensor("R_a_b", R_a_b, (3, 3), dtype=self.dtype)
         p = as_tensor("p_a_b", p_a_b, (3,), dtype=self.dtype)
-        batch = torch.broadcast_shapes(R.shape[:-2], p.shape[:-1])
+        batch = broadcast_shapes(R.shape[:-2], p.shape[:-1])
         T = torch.zeros(*batch, 4, 4, dtype=self.dtype, device=self.phi.device)
         T[..., :3, :3] = R
         T[..., :3, 3] = p

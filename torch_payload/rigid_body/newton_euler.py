@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import torch
 
-from torch_payload._validation import check_shape
+from torch_payload._validation import broadcast_shapes, check_shape
 from torch_payload.rigid_body.inertial import inertia_matrix
 from torch_payload.rigid_body.rotations import skew
 
@@ -110,7 +110,7 @@ def predict_wrench(
     """
     check_shape("phi", phi, (10,))
     w, al, a, g = _broadcast(w, al, a, g)
-    batch = torch.broadcast_shapes(phi.shape[:-1], w.shape[:-1])
+    batch = broadcast_shapes(phi.shape[:-1], w.shape[:-1])
     phi = phi.expand(*batch, 10)
     w, al, ag = (x.expand(*batch, 3) for x in (w, al, a - g))
     m, h, J = phi[..., :1], phi[..., 1:4], inertia_matrix(phi[..., 4:10])

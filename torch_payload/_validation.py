@@ -18,8 +18,13 @@ def broadcast_shapes(*shapes: Sequence[int]) -> torch.Size:
     its reference implementations, whose first call imports SymPy (0.5 s of an identify's
     first call, measured 2026-12-18 with torch 2.13).
 
+    Under ``torch.jit.trace`` (the exported predictor traces the prior) it is torch's, whose
+    sizes the trace keeps symbolic: ints taken from them here would freeze the traced batch.
+
     Raises:
         RuntimeError: shapes that do not broadcast (as torch's)."""
+    if torch.jit.is_tracing():
+        return torch.broadcast_shapes(*shapes)
     ndim = max((len(sh) for sh in shapes), default=0)
     out = []
     for i in range(-ndim, 0):

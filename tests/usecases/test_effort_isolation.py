@@ -216,6 +216,31 @@ def test_the_whole_phi_when_asked(runs: dict[str, Dataset], model: GPPredictor) 
         isolate_payload(runs["l4"], model, model.prior, columns=7)
 
 
+def test_all_trajectories_are_used_each_filtered_on_its_own(
+        runs: dict[str, Dataset], model: GPPredictor) -> None:
+    """The loaded run cut in two trajectories (as an import cuts a run at a rest): with
+    ``"all"`` both are used, each with its own filter edges, and the box is within 3 std;
+    each alone is the same as the longest-only default on a frame of that one."""
+    assert model.prior is not None
+    truth = 1.5
+    frame = runs["l4"].frame.copy()
+    half = len(frame) // 2
+    frame.loc[frame.index[half:], "trajectory_id"] = 1
+    both = isolate_payload(frame, model, model.prior, trajectory_id="all")
+    assert both.trajectories == (0, 1) or both.trajectories == (1, 0)
+    one = isolate_payload(frame, model, model.prior, trajectory_id=0)
+    alone = isolate_payload(frame[frame["trajectory_id"] == 0], model, model.prior)
+    torch.testing.assert_close(one.x, alone.x, rtol=1e-12, atol=1e-12)
+    edge = round(1.0 * both.rate_hz)
+    assert both.rows == len(frame) - 4 * edge
+    assert abs(both.z(truth)) <= 3.0 and abs(both.mass_kg - truth) < 0.2 * truth
+    assert both.mass_std < one.mass_std
+    # a trajectory too short for the filter's edges is left out, not an error
+    frame.loc[frame.index[-50:], "trajectory_id"] = 2
+    assert 2 not in isolate_payload(frame, model, model.prior,
+                                    trajectory_id="all").trajectories
+
+
 def test_bad_input_is_named(runs: dict[str, Dataset], model: GPPredictor) -> None:
     assert model.prior is not None
     frame = runs["a4"].frame
@@ -225,6 +250,8 @@ def test_bad_input_is_named(runs: dict[str, Dataset], model: GPPredictor) -> Non
         isolate_payload(frame, model, model.prior, gain_std=-0.1)
     with pytest.raises(ValueError, match="trajectory_id"):
         isolate_payload(frame, model, model.prior, trajectory_id=99)
+    with pytest.raises(ValueError, match="trajectory_id: expected one of .* or 'all'"):
+        isolate_payload(frame, model, model.prior, trajectory_id="some")
     with pytest.raises(ValueError, match="samples"):
         isolate_payload(frame.iloc[:150], model, model.prior)
     frozen = frame.copy()

@@ -18,7 +18,8 @@ study's serial isolation splits it:
    per-joint mean square is the model's error variance (the
    :func:`~torch_payload.usecases.effort_isolation.isolate_payload` std's part (c)).
 3. The payload: :func:`~torch_payload.usecases.effort_isolation.isolate_payload` of the
-   payload recording through the model (whole phi, Newey–West over its residuals, the
+   payload recording through the model (every trajectory long enough for the filter's
+   edges, each filtered on its own; whole phi, Newey–West over its residuals, the
    model's error and the gains' uncertainty), the payload's joint torques
    :math:`\tau_p = Y_p \phi` scaled as the model scales the arm's: through the joint's
    drive gain and its load-dependent friction,
@@ -91,9 +92,8 @@ FRICTION_CHANGE: bool = True
 #: The robot model's calibration terms (:data:`~torch_payload.models.prior.CALIBRATION_TERMS`).
 TERMS: tuple[str, ...] = DEFAULT_CALIBRATION_TERMS
 #: Isolation passes with the load-dependent friction: the first at sign(tau_rb), then at the
-#: secant of the estimate before. On the real UR10e's pair a third pass moved the mass by
-#: less than 0.001 g (one-off, 2026-12-18; the secant is nearly the sign where the
-#: payload's torque is small beside the arm's).
+#: secant of the estimate before (and the friction change's columns at it). On the real
+#: UR10e's pair a third pass moved the mass by less than 0.03 g (one-off, 2026-12-18).
 PASSES: int = 2
 
 
@@ -313,7 +313,7 @@ def identify_calibrated(ds: Dataset, cal: Dataset, urdf: str, base_frame: str,
     passes = PASSES if load_friction and bool(model.prior.load_friction.any()) else 1
     for k in range(max(passes, 2 if fj else 1)):
         iso = isolate_payload(ds, model, chain, cutoff_hz=cutoff, gain_std=gstd,
-                              columns=10 + (len(fj) if k else 0))
+                              columns=10 + (len(fj) if k else 0), trajectory_id="all")
         chain.phi = iso.x
     assert iso is not None
     phi = InertialParameters(iso.x[:10])
@@ -345,7 +345,7 @@ def identify_calibrated(ds: Dataset, cal: Dataset, urdf: str, base_frame: str,
         "load_friction": model.prior.load_friction.tolist() if load_friction else None,
         "terms": list(model.prior.calibration.get("terms", [])),
         "bandwidth_s": iso.bandwidth / iso.rate_hz,
-        "trajectory_id": iso.trajectory_id,
+        "trajectories": list(iso.trajectories),
     }
     fit = _fit_quality(ds, model, iso, cutoff)
     gains = ", ".join(f"J{j} {float(model.gain[j - 1]):.4f}" for j in model.gain_joints)
@@ -357,12 +357,18 @@ def identify_calibrated(ds: Dataset, cal: Dataset, urdf: str, base_frame: str,
         + f" calibrated on the calibration recording ({model.rows} samples); its error "
         f"judged on held-out halves: {', '.join(f'{v:.2f}' for v in model.held_out_rms)} "
         "N m rms (J1-J6), in the std",
-        f"the payload isolated from trajectory {iso.trajectory_id} ({iso.rows} filtered "
-        f"samples, {cutoff:g} Hz); the std sums the residuals' Newey–West "
+        f"the payload isolated from {_trajectories(iso.trajectories)} ({iso.rows} "
+        f"filtered samples, {cutoff:g} Hz); the std sums the residuals' Newey–West "
         f"({iso.bandwidth / iso.rate_hz:.2f} s), the model's held-out error and the gains' "
         f"(+-{from_gains:.3g} kg of mass)",
     ]
     return CalibratedEffort(result=res, calibrated=calibrated, notes=notes, fit_quality=fit)
+
+
+def _trajectories(ids: tuple[int, ...]) -> str:
+    if len(ids) == 1:
+        return f"trajectory {ids[0]}"
+    return f"trajectories {', '.join(map(str, ids))}"
 
 
 def _with_warnings(res: IdentificationResult, std: torch.Tensor) -> IdentificationResult:
@@ -441,7 +447,7 @@ def _fit_quality(ds: Dataset, model: RobotModel, iso: Any, cutoff_hz: float) -> 
     dx[:, 12:18] = torch.from_numpy(np.gradient(vn.numpy(), 1.0 / rate, axis=0))
     with torch.no_grad():
         dtau = model.prior(x + dx) - model.prior(x)
-    edge = max(0, (n - iso.rows) // 2)
+    edge = min(round(rate), max(0, n // 2 - 10))  # the isolation's edge_s of 1 s
     expected = lowpass(white + dtau, rate, cutoff_hz, axis=0)[edge:n - edge]
     expected = expected.square().mean(0).sqrt().clamp_min(1e-12)
     ratio = iso.residual_rms / expected

@@ -78,6 +78,7 @@ filter's variance inflation, :func:`~torch_payload.signal.filter_variance_inflat
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -145,7 +146,8 @@ class EffortIsolation:
         bandwidth: the Newey–West lags used; ``rate_hz`` the recording's rate.
         residual_rms: ``(6,)`` [N m] of the filtered fit; ``model_std``: ``(6,)`` [N m] the
             rms of :math:`D_j` (part (c)) over the same rows.
-        rows: filtered rows in the solve; ``trajectory_id``: the trajectory used.
+        rows: filtered rows in the solve; ``trajectory_id``: the trajectory used (with
+            ``"all"`` the longest), ``trajectories`` all those used.
         condition_number: of the weighted, column-scaled regressor.
     """
 
@@ -162,6 +164,7 @@ class EffortIsolation:
     rows: int
     trajectory_id: int
     condition_number: float = math.nan
+    trajectories: tuple[int, ...] = ()
 
     @property
     def std(self) -> torch.Tensor:
@@ -225,6 +228,7 @@ class EffortIsolation:
             "residual_rms_Nm": self.residual_rms.tolist(),
             "model_std_Nm": self.model_std.tolist(),
             "rows": self.rows, "trajectory_id": self.trajectory_id,
+            "trajectories": list(self.trajectories),
         }
 
 
@@ -339,14 +343,15 @@ def isolate_payload(
     *,
     cutoff_hz: float = DEFAULT_CUTOFF_HZ,
     gain_std: float | torch.Tensor = 0.0,
-    trajectory_id: int | None = None,
+    trajectory_id: int | str | None = None,
     edge_s: float = 1.0,
     bandwidth: int | None = None,
     predicted: tuple[torch.Tensor, torch.Tensor] | None = None,
     columns: int = 4,
 ) -> EffortIsolation:
-    """Mass and first moment of the payload of one trajectory of an effort recording, from
-    the measured efforts less the model's prediction of the robot alone (module doc).
+    """Mass and first moment of the payload of one trajectory (or all) of an effort
+    recording, from the measured efforts less the model's prediction of the robot alone
+    (module doc).
 
     Args:
         data: the recording (a :class:`~torch_payload.datasets.Dataset`, its frame or a
@@ -363,7 +368,9 @@ def isolate_payload(
             recorded as torques (a simulation), the controller's constants'
             :data:`~torch_payload.datasets.importers.gains.CONTROLLER_GAIN_STD` for a UR
             import with ``--torque-constants controller``.
-        trajectory_id: which trajectory; default the longest.
+        trajectory_id: which trajectory; default the longest; ``"all"``: every trajectory
+            long enough for the filter's edges, each filtered on its own (the Newey–West
+            part and a non-GP model's correlation within each).
         edge_s: seconds left out at each end after filtering.
         bandwidth: Newey–West lags; default from the data (:func:`andrews_bandwidth`).
         predicted: the model's ``mean, var``, each ``(N, 6)`` [N m], [N m]^2, at every row
@@ -406,22 +413,34 @@ def isolate_payload(
         raise ValueError(f"gain_std: expected a relative std >= 0, got {gstd.tolist()}")
     tid = frame["trajectory_id"].to_numpy()
     ids = np.unique(tid)
+    longest = int(max(ids, key=lambda k: int((tid == k).sum())))
     if trajectory_id is None:
-        trajectory_id = int(max(ids, key=lambda k: int((tid == k).sum())))
-    elif trajectory_id not in ids:
-        raise ValueError(f"trajectory_id: expected one of {ids.tolist()[:10]}, got "
-                         f"{trajectory_id}")
-    sel = frame.iloc[np.flatnonzero(tid == trajectory_id)]
-    t = sel["t"].to_numpy("float64")
-    step = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+        trajectory_id = longest
+    elif trajectory_id != "all" and trajectory_id not in ids:
+        raise ValueError(f"trajectory_id: expected one of {ids.tolist()[:10]} or 'all', got "
+                         f"{trajectory_id!r}")
+    first = longest if trajectory_id == "all" else int(trajectory_id)
+    t0 = frame["t"].to_numpy("float64")[tid == first]
+    step = float(np.median(np.diff(t0))) if len(t0) > 1 else 0.0
     if not (math.isfinite(step) and step > 0):
-        raise ValueError(f"data: trajectory {trajectory_id}'s times t are not increasing "
+        raise ValueError(f"data: trajectory {first}'s times t are not increasing "
                          f"(median step {step} s); expected one sample rate")
     rate = 1.0 / step
     edge = round(edge_s * rate)
-    if len(t) < 2 * edge + 20:
-        raise ValueError(f"data: trajectory {trajectory_id} has {len(t)} samples, expected "
+    if len(t0) < 2 * edge + 20:
+        raise ValueError(f"data: trajectory {first} has {len(t0)} samples, expected "
                          f"more than 2 x {edge_s} s of filter edges ({2 * edge}) + 20")
+    # the trajectories used, each filtered on its own (its edges left out): one, or with
+    # "all" every one long enough for the filter's edges, the longest first
+    used = [first] + ([int(k) for k in ids if int(k) != first
+                       and int((tid == k).sum()) >= 2 * edge + 20]
+                      if trajectory_id == "all" else [])
+    rows_of = [np.flatnonzero(tid == k) for k in used]
+    rows_all = np.concatenate(rows_of)
+    sel = frame.iloc[rows_all]
+    bounds = np.cumsum([0] + [len(r) for r in rows_of])
+    segs = [slice(int(a), int(b)) for a, b in itertools.pairwise(bounds)]
+    keeps = [slice(sg.start + edge, sg.stop - edge) if edge > 0 else sg for sg in segs]
 
     def col(names: Any) -> torch.Tensor:
         return torch.from_numpy(sel[list(names)].to_numpy("float64", copy=True))
@@ -433,15 +452,20 @@ def isolate_payload(
         if predicted is None:
             mean, var_all = model.predict(xin)
         else:
-            rows = np.flatnonzero(tid == trajectory_id)
-            mean, var_all = (torch.as_tensor(p)[rows] for p in predicted)
+            mean, var_all = (torch.as_tensor(p)[rows_all] for p in predicted)
         Y = chain.payload_regressor(q, qd, qdd)[..., :p].to(torch.float64)  # (N, 6, p)
     mean, var_all = mean.to(torch.float64), var_all.to(torch.float64)
-    Yf = lowpass(Y, rate, cutoff_hz, axis=0)
-    yf = lowpass(effort - mean, rate, cutoff_hz, axis=0)
-    keep = slice(edge, len(t) - edge) if edge > 0 else slice(None)
-    Yf, yf = Yf[keep], yf[keep]
+
+    def filtered(z: torch.Tensor) -> torch.Tensor:
+        """``z`` low-passed trajectory by trajectory, the kept rows of each, in order."""
+        return torch.cat([lowpass(z[sg], rate, cutoff_hz, axis=0)[kp.start - sg.start:
+                                                                  kp.stop - sg.start]
+                          for sg, kp in zip(segs, keeps, strict=True)])
+
+    Yf, yf = filtered(Y), filtered(effort - mean)
+    kept = torch.cat([torch.arange(kp.start, kp.stop) for kp in keeps])  # into the rows
     n = yf.shape[0]
+    kept_bounds = np.cumsum([0] + [kp.stop - kp.start for kp in keeps])
 
     w = torch.ones(6, dtype=torch.float64)
     x = torch.zeros(p, dtype=torch.float64)
@@ -462,17 +486,20 @@ def isolate_payload(
     s2 = float((r * w).square().sum()) / max(A.shape[0] - p, 1)
     cov_white = Hi * s2 * filter_variance_inflation(rate, cutoff_hz, zero_phase=True)
 
-    # (a): Newey–West over the run's own residuals
+    # (a): Newey–West over the run's own residuals, trajectory by trajectory (the
+    # trajectories' errors are not correlated across their ends)
     g = torch.einsum("nkp,nk->np", Aw3, r * w)
+    g_of = [g[int(a):int(b)] for a, b in itertools.pairwise(kept_bounds)]
     floor = math.ceil(2 * rate / cutoff_hz)
     if bandwidth is None:
-        lags = math.ceil(andrews_bandwidth(g))
-        lags = min(max(lags, floor), int(MAX_BANDWIDTH_SHARE * n))
+        lags = math.ceil(andrews_bandwidth(g_of[0]))
+        lags = min(max(lags, floor), int(MAX_BANDWIDTH_SHARE * len(g_of[0])))
     else:
         if bandwidth < 0:
             raise ValueError(f"bandwidth: expected lags >= 0, got {bandwidth}")
-        lags = min(int(bandwidth), n - 1)
-    cov_hac = Hi @ newey_west(g, lags) @ Hi
+        lags = min(int(bandwidth), len(g_of[0]) - 1)
+    cov_hac = Hi @ sum((newey_west(gk, lags) for gk in g_of),
+                       torch.zeros(p, p, dtype=torch.float64)) @ Hi
 
     # (c): the model's calibrated error, correlated as its posterior says (a GP) or over
     # the bandwidth (any other predictor), filtered as the torques are. With F the filter
@@ -480,8 +507,9 @@ def isolate_payload(
     # zero-phase filter's impulse response is symmetric, so away from the ends (the rows
     # kept are edge_s from them, many impulse responses) F^T is the same filter, and K is
     # never formed whole (rows x rows: 2 GB at 500 Hz for a minute): chunks of its rows.
+    # A GP's posterior correlates the trajectories too; the bandwidth does not.
     fast = _fast_of(model)
-    N = len(t)
+    N = len(rows_all)
     if fast is not None:
         own_noise = (fast.noise * fast.y_std.square()).to(torch.float64)
         with torch.no_grad():
@@ -489,10 +517,11 @@ def isolate_payload(
     cov_model = torch.zeros(p, p, dtype=torch.float64)
     model_std = torch.zeros(6, dtype=torch.float64)
     chunk = max(1, 2**22 // N)
+    tri = torch.from_numpy(1.0 - np.abs(np.arange(-lags, lags + 1)) / (lags + 1))
     for j in range(6):
         Bt = torch.zeros(N, p, dtype=torch.float64)
-        Bt[keep] = (Hi @ (Aw3[:, j, :] * w[j]).T).T
-        c = lowpass(Bt, rate, cutoff_hz, axis=0)
+        Bt[kept] = (Hi @ (Aw3[:, j, :] * w[j]).T).T
+        c = torch.cat([lowpass(Bt[sg], rate, cutoff_hz, axis=0) for sg in segs])
         if fast is not None:
             # the recalibration's excess over the model's own std is put on the correlated
             # part: what the ELBO called noise on the training runs was partly model error
@@ -500,19 +529,21 @@ def isolate_payload(
             # K_c = D corr D with corr = K / (d d^T): K scaled by sd / d on both sides
             cs = c * (target.sqrt() / latent[:, j].clamp_min(1e-300).sqrt())[:, None]
 
-            def rows_of(rows: slice, j: int = j) -> torch.Tensor:
+            def rows_of_k(rows: slice, j: int = j) -> torch.Tensor:
                 return gp_error_covariance(fast, xin[rows], xin, j)
 
-            cov_model = cov_model + _quadratic_form(cs, rows_of, N, chunk)
+            cov_model = cov_model + _quadratic_form(cs, rows_of_k, N, chunk)
         else:
             target = var_all[:, j].clamp_min(0.0)
             cs = c * target.sqrt()[:, None]
-            # the Bartlett triangle over the bandwidth, as a convolution along time
-            tri = 1.0 - np.abs(np.arange(-lags, lags + 1)) / (lags + 1)
-            conv = np.stack([np.convolve(cs[:, a].numpy(), tri, mode="same")
-                             for a in range(p)], 1)
-            cov_model = cov_model + cs.T @ torch.from_numpy(conv)
-        model_std[j] = target[keep].mean().sqrt()
+            # the Bartlett triangle over the bandwidth, as a convolution along time, within
+            # each trajectory
+            for sg in segs:
+                part = cs[sg]
+                conv = torch.stack([torch.from_numpy(np.convolve(
+                    part[:, a].numpy(), tri.numpy(), mode="same")) for a in range(p)], 1)
+                cov_model = cov_model + part.T @ conv
+        model_std[j] = target[kept].mean().sqrt()
     cov_model = 0.5 * (cov_model + cov_model.T)
 
     # (b): a gain error d_j leaves d_j times joint j's own isolated torque in y
@@ -523,5 +554,5 @@ def isolate_payload(
         x=x, covariance=cov_hac + cov_model + cov_gain, covariance_hac=cov_hac,
         covariance_model=cov_model, covariance_gain=cov_gain,
         covariance_white=cov_white, bandwidth=lags, rate_hz=rate,
-        residual_rms=res_rms, model_std=model_std, rows=n, trajectory_id=trajectory_id,
-        condition_number=cond)
+        residual_rms=res_rms, model_std=model_std, rows=n, trajectory_id=first,
+        condition_number=cond, trajectories=tuple(used))

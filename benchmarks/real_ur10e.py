@@ -31,6 +31,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
+import os
 import sys
 import tempfile
 import time
@@ -123,6 +124,28 @@ def _identify(data: Path, cal: Path, effort_model: str = "urdf", **kw: Any) -> d
             "time_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
 
 
+def _fresh_identify(data: Path, cal: Path, model: str) -> dict[str, float]:
+    """The first ``identify_payload`` of a new interpreter, one thread, after the package's
+    import: wall and CPU seconds."""
+    import subprocess
+
+    code = (
+        "import sys, time, torch\n"
+        "torch.set_num_threads(1)\n"
+        "from torch_payload.usecases.identify import identify_payload\n"
+        "t, c = time.perf_counter(), time.process_time()\n"
+        "identify_payload(sys.argv[1], calibration=sys.argv[2], source='effort', "
+        "robot=sys.argv[3], base_frame='base', sensor_frame='tool0', "
+        "effort_model=sys.argv[4], allow_uncertain_gains=True)\n"
+        "print(time.perf_counter() - t, time.process_time() - c)\n")
+    out = subprocess.run([sys.executable, "-c", code, str(data), str(cal),
+                          str(ROOT / "urdf" / "ur10e.urdf"), model],
+                         capture_output=True, text=True, check=True,
+                         env={**os.environ, "OMP_NUM_THREADS": "1"})
+    wall, cpu = map(float, out.stdout.split()[-2:])
+    return {"wall_s": wall, "cpu_s": cpu}
+
+
 def _calibrated_ablation(add: Any, rows: list[dict[str, Any]], load: Path,
                          unload: Path) -> None:
     """The calibrated model's real effects, each left out on the pair (authors'
@@ -206,12 +229,16 @@ def _shipped() -> dict[str, Any]:
             times[model] = sorted(t["time_s"] for t in timed)
             cpu[model] = sorted(t["cpu_s"] for t in timed)
         torch.set_num_threads(threads)
+        # ... and the first call of a fresh process (the package imported before the clock:
+        # what one `torch-payload identify` spends beyond Python's and torch's start)
+        fresh = {m: _fresh_identify(long_run, prev, m) for m in EFFORT_MODELS}
     for r in rows:
         r["error_pct"] = (100 * (r["mass_kg"] - r["truth_kg"]) / r["truth_kg"]
                           if r["truth_kg"] else None)
         r["z"] = (r["mass_kg"] - r["truth_kg"]) / r["mass_std"]
     result = {"import_s": import_s, "rows": rows, "identify_50s_one_thread_s": times,
-              "identify_50s_one_thread_cpu_s": cpu, "torque_constants": AUTHORS_GAINS}
+              "identify_50s_one_thread_cpu_s": cpu, "identify_50s_fresh_process": fresh,
+              "torque_constants": AUTHORS_GAINS}
     lines = [
         "## A real UR10e, joint currents only (`real_ur10e.py`)",
         "",
@@ -265,8 +292,9 @@ def _shipped() -> dict[str, Any]:
                   f"ablation rows left out) {worst[m]:.2f}; the whole identify of the 50 s run "
                   f"(5,000 samples at 100 Hz) against the 40 s one, one thread, median "
                   f"{times[m][1]:.2f} s, worst {times[m][2]:.2f} s of 3 wall clock, CPU time "
-                  f"of the process median {cpu[m][1]:.2f} s, worst {cpu[m][2]:.2f} s "
-                  "(target 2 s)."]
+                  f"of the process median {cpu[m][1]:.2f} s, worst {cpu[m][2]:.2f} s; "
+                  f"the first call of a fresh process {fresh[m]['wall_s']:.2f} s wall, "
+                  f"{fresh[m]['cpu_s']:.2f} s CPU (target 2 s)."]
     lines += ["", f"Import of {4 + len(runs)} recordings: {import_s:.1f} s. Each identify "
               "includes reading the files and the calibration (times on a shared 2-core "
               "machine; the CPU time is what the other load does not inflate)."]

@@ -50,7 +50,6 @@ efforts recorded as torques, whose arm-weight gain then only serves the arm's mo
 
 from __future__ import annotations
 
-import copy
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -191,18 +190,21 @@ def fit_robot_model(cal: Dataset, urdf: str, base_frame: str, sensor_frame: str
                          f"samples (halved to judge the model on rows it was not fitted to), "
                          f"found {len(frame)}")
     x, y = _xy(frame, fs)
-    built = RigidBodyPrior(fs, urdf, base_frame=base_frame, sensor_frame=sensor_frame)
-    prior = copy.deepcopy(built)  # (a copy, not a second build: parsing costs more)
-    prior.calibrate(x, y, terms=TERMS)
+    prior = RigidBodyPrior(fs, urdf, base_frame=base_frame, sensor_frame=sensor_frame)
+    # each fit starts from the URDF's numbers (a calibration's weak prior is the values
+    # before): its buffers kept and put back, not a second build or a deep copy (0.4 s and
+    # 0.2 s of a real identify's first call)
+    urdf_state = {k: v.clone() for k, v in prior.state_dict().items()}
     sq = torch.zeros(6, dtype=torch.float64)
     gains = []
     for fit_rows in (first, ~first):
-        half = copy.deepcopy(built)
         sel = torch.from_numpy(fit_rows)
-        half.calibrate(x[sel], y[sel], terms=TERMS)
-        gains.append(half.rigid_body_gain.clone())
+        prior.calibrate(x[sel], y[sel], terms=TERMS)
+        gains.append(prior.rigid_body_gain.clone())
         with torch.no_grad():
-            sq = sq + (half(x[~sel]) - y[~sel]).square().mean(0)
+            sq = sq + (prior(x[~sel]) - y[~sel]).square().mean(0)
+        prior.load_state_dict(urdf_state)
+    prior.calibrate(x, y, terms=TERMS)
     return RobotModel(prior=prior, held_out_rms=(sq / 2).sqrt(), rows=len(frame),
                       folds=(n_a, n_b), gain_halves=(gains[0], gains[1]))
 

@@ -426,6 +426,16 @@ def test_the_calibrated_model_takes_a_references_gains(unit: dict[str, Path]) ->
     assert cal["method"] == "paired difference"
     for j in cal["calibrated_joints"]:  # the reference's joints: their gain is its
         assert cal["payload_gain"][str(j)] == 1.0
+    # the pair's difference measures the load-dependent friction: the robot model holds it
+    # (and fits the rest around it), the payload's torques take it, no change is fitted
+    assert "load_friction" not in cal["terms"]
+    true_mu = read_dataset(unit["pay"]).metadata.extra["plant_true"]["load_friction"]
+    for j, mu in cal["load_friction"].items():
+        assert cal["payload_load_friction"][int(j) - 1] == pytest.approx(
+            mu if 0 <= mu <= 0.3 else 0.0)  # (only a physical mu: LOAD_FRICTION_MAX)
+    assert abs(cal["load_friction"]["3"] - true_mu[2]) < 0.02, (cal["load_friction"], true_mu)
+    assert ident.result.extra is None or not set(ident.result.extra_names) & {
+        f"load_friction_change_{j}" for j in cal["load_friction"]}
     assert abs(float(ident.parameters.mass) / PAYLOAD_KG - 1) < 0.05
     assert abs(_z(ident, PAYLOAD_KG)) < 3
 

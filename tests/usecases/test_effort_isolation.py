@@ -250,7 +250,7 @@ def test_bad_input_is_named(runs: dict[str, Dataset], model: GPPredictor) -> Non
         isolate_payload(frame, model, model.prior, gain_std=-0.1)
     with pytest.raises(ValueError, match="trajectory_id"):
         isolate_payload(frame, model, model.prior, trajectory_id=99)
-    with pytest.raises(ValueError, match="trajectory_id: expected one of .* or 'all'"):
+    with pytest.raises(ValueError, match=r"trajectory_id: expected one of .* or 'all'"):
         isolate_payload(frame, model, model.prior, trajectory_id="some")
     with pytest.raises(ValueError, match="samples"):
         isolate_payload(frame.iloc[:150], model, model.prior)

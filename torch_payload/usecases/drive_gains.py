@@ -24,7 +24,7 @@ torques too, and a gain then trades off against the links' parameters.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -65,13 +65,18 @@ class PairedGains:
     shift_s: float
     q_rms_rad: float
     n_samples: int
+    #: mu_j of the Coulomb friction that grows with the carried torque (dimensionless:
+    #: friction per N m carried), of the calibrated joints, from the pair's difference
+    #: (empty without :data:`LOAD_FRICTION`)
+    load_friction: dict[int, float] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return {"method": "paired difference", "shift_s": self.shift_s,
                 "q_rms_rad": self.q_rms_rad, "n_samples": self.n_samples,
                 "calibrated_joints": sorted(self.scale),
                 "scale": {str(j): v for j, v in self.scale.items()},
-                "scale_std": {str(j): v for j, v in self.scale_std.items()}}
+                "scale_std": {str(j): v for j, v in self.scale_std.items()},
+                "load_friction": {str(j): v for j, v in self.load_friction.items()}}
 
 
 def _onset(t: np.ndarray, qd: np.ndarray) -> float:
@@ -240,7 +245,7 @@ def paired_gains(dyn: Any, reference: Dataset, robot_alone: Dataset, reference_m
     if not joints:
         return None
 
-    def fit(sel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def fit(sel: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         Y, yy, ee = Yall[sel], yall[sel], eall[sel]
         G = np.zeros((*Y.shape[:2], len(joints)))
         for k, j in enumerate(joints):
@@ -267,12 +272,15 @@ def paired_gains(dyn: Any, reference: Dataset, robot_alone: Dataset, reference_m
         bread = np.linalg.pinv(Aw.reshape(-1, A.shape[-1]).T @ Aw.reshape(-1, A.shape[-1]))
         cov = bread @ meat @ bread
         k0 = A.shape[-1] - len(joints)
-        return x[k0:], np.sqrt(np.diag(cov)[k0:])
+        return x[k0:], np.sqrt(np.diag(cov)[k0:]), x[:k0]
 
     n_all = len(yall)
-    d, d_std = fit(np.ones(n_all, dtype=bool))
+    d, d_std, rest = fit(np.ones(n_all, dtype=bool))
+    # rest: the payload's phi without m (9), then per joint Coulomb, viscous, mu (18)
+    mu = ({j + 1: float(rest[9 + 3 * j + 2]) for j in joints} if LOAD_FRICTION else {})
     return PairedGains(
         scale={j + 1: 1.0 + float(d[k]) for k, j in enumerate(joints)},
         scale_std={j + 1: float(d_std[k]) for k, j in enumerate(joints)},
         shift_s=float(np.median([m.shift_s for m in matches])),
-        q_rms_rad=float(max(m.q_rms_rad for m in matches)), n_samples=n_all)
+        q_rms_rad=float(max(m.q_rms_rad for m in matches)), n_samples=n_all,
+        load_friction=mu)

@@ -29,15 +29,22 @@ study's serial isolation splits it:
 
    (the secant of the friction's :math:`|\tau|`, from the estimate before: :data:`PASSES`
    passes starting at :math:`\mathrm{sign}(\tau_{rb,j})`). A reference of known mass
-   (``--reference``) replaces ``g_j`` by what it calibrated, for the joints it calibrated.
-   On the joints that carry the arm (those with a weight gain) the change
+   (``--reference``) replaces ``g_j`` by what it calibrated, for the joints it calibrated;
+   a reference *pair* (loaded / unloaded, one motion) also measures :math:`\mu_j` in its
+   difference, and the robot model is then fitted with :math:`\mu` held at it (the
+   robot alone tells it apart from the Coulomb friction badly, and the split between the
+   two did not carry over to the payload's motion: on the five simulated units the
+   reference cases went from -3.7 ... +1.1 % to -1.7 ... +2.3 %, on the real halves from
+   +0.6 / -0.5 % to +0.1 / -0.3 %, ``benchmarks/``).
+   Without a measured :math:`\mu`, on the joints that carry the arm (those with a
+   weight gain) the change
    :math:`\delta\mu_j` of the load-dependent friction is fitted beside the payload
    (:data:`FRICTION_CHANGE`; the result's extra unknowns ``load_friction_change_j``): from
    the robot alone :math:`\mu_j` is weakly told apart from the Coulomb friction where the
    arm's torque varies little (the simulated perturbed units' J3: 0.010-0.049 for
-   0.035-0.079; one-off 2026-12-18). With it the five units' reference cases went from
-   -4.6 ... +0.9 % to -3.7 ... +1.1 % (``benchmarks/perturbed_reference.py``), the real
-   halves' from -0.9 / +0.9 % to -0.5 / +0.6 % (one-off).
+   0.035-0.079; one-off 2026-12-18). With it the five units' reference cases (before
+   the pair's mu was held) went from -4.6 ... +0.9 % to -3.7 ... +1.1 %, the real
+   halves' from -0.9 / +0.9 % to -0.5 / +0.6 % (``benchmarks/``, one after the other).
 
 The payload's drive gains: a reference's where it calibrated them (std its own); else the
 arm's weight's where it was fitted and the constants are less sure than that gain (std
@@ -144,7 +151,7 @@ def resolve_effort_model(effort_model: str, ds: Dataset, method: str = "ols") ->
     """``identify --effort-model auto``'s choice: ``calibrated`` for efforts imported as
     currents times torque constants (a real robot's: the drive gains are not known, and
     the arm's own weight calibrates them; on the real UR10e's pair this route is within
-    0.6 % with a reference and 4.9 % without, against 2.2 % and 15 % for ``urdf``,
+    0.3 % with a reference and 4.9 % without, against 2.2 % and 15 % for ``urdf``,
     ``benchmarks/real_ur10e.py``), ``urdf`` for efforts recorded as torques (a
     simulation's, RTDE's torque: the gains are 1, and the joint solve over both recordings
     is the more accurate there: the nominal UR5's 1.2 kg box on 10 s excitations within
@@ -173,9 +180,11 @@ def _halves(frame: Any) -> np.ndarray:
     return first
 
 
-def fit_robot_model(cal: Dataset, urdf: str, base_frame: str, sensor_frame: str
-                    ) -> RobotModel:
-    """Steps 1-2 of the module doc on the calibration recording ``cal``.
+def fit_robot_model(cal: Dataset, urdf: str, base_frame: str, sensor_frame: str, *,
+                    load_friction: torch.Tensor | None = None) -> RobotModel:
+    """Steps 1-2 of the module doc on the calibration recording ``cal``; with
+    ``load_friction`` ``(6,)`` (a reference pair's mu) that term is held at it and the
+    rest fitted around it.
 
     Raises:
         ValueError: a calibration recording too short to be halved (names it)."""
@@ -191,6 +200,10 @@ def fit_robot_model(cal: Dataset, urdf: str, base_frame: str, sensor_frame: str
                          f"found {len(frame)}")
     x, y = _xy(frame, fs)
     prior = RigidBodyPrior(fs, urdf, base_frame=base_frame, sensor_frame=sensor_frame)
+    terms = TERMS
+    if load_friction is not None:
+        prior.load_friction.copy_(load_friction)
+        terms = tuple(t for t in TERMS if t != "load_friction")
     # each fit starts from the URDF's numbers (a calibration's weak prior is the values
     # before): its buffers kept and put back, not a second build or a deep copy (0.4 s and
     # 0.2 s of a real identify's first call)
@@ -199,12 +212,12 @@ def fit_robot_model(cal: Dataset, urdf: str, base_frame: str, sensor_frame: str
     gains = []
     for fit_rows in (first, ~first):
         sel = torch.from_numpy(fit_rows)
-        prior.calibrate(x[sel], y[sel], terms=TERMS)
+        prior.calibrate(x[sel], y[sel], terms=terms)
         gains.append(prior.rigid_body_gain.clone())
         with torch.no_grad():
             sq = sq + (prior(x[~sel]) - y[~sel]).square().mean(0)
         prior.load_state_dict(urdf_state)
-    prior.calibrate(x, y, terms=TERMS)
+    prior.calibrate(x, y, terms=terms)
     return RobotModel(prior=prior, held_out_rms=(sq / 2).sqrt(), rows=len(frame),
                       folds=(n_a, n_b), gain_halves=(gains[0], gains[1]))
 
@@ -214,11 +227,16 @@ class _PayloadTorque:
     chain's payload regressor times ``gain + load friction`` per row and joint."""
 
     def __init__(self, prior: Any, gain: torch.Tensor, load_friction: bool,
-                 friction_joints: tuple[int, ...] = ()) -> None:
+                 friction_joints: tuple[int, ...] = (),
+                 mu: torch.Tensor | None = None) -> None:
         self.prior = prior
         self.gain = gain
         self.load_friction = load_friction
         self.friction_joints = friction_joints  # 0-based joints with a column d mu_j
+        # the payload's mu_j: the prior's, or a reference pair's where given; only a
+        # physical one (0 <= mu <= LOAD_FRICTION_MAX)
+        mu = prior.load_friction.clone() if mu is None else mu
+        self.mu = torch.where((mu >= 0) & (mu <= LOAD_FRICTION_MAX), mu, torch.zeros_like(mu))
         self.phi: torch.Tensor | None = None  # the estimate of the pass before
 
     def payload_regressor(self, q: torch.Tensor, qd: torch.Tensor, qdd: torch.Tensor
@@ -227,8 +245,7 @@ class _PayloadTorque:
 
         Y = self.prior.payload_regressor(q, qd, qdd).to(torch.float64)  # (N, 6, 10)
         scale = self.gain.expand(q.shape[0], 6)
-        mu = self.prior.load_friction
-        mu = torch.where((mu >= 0) & (mu <= LOAD_FRICTION_MAX), mu, torch.zeros_like(mu))
+        mu = self.mu
         if self.load_friction and bool(mu.any()):
             tau_rb = self.prior.chain_torques(self.prior.chain_state(q, qd, qdd))
             if self.phi is None:
@@ -270,6 +287,7 @@ def identify_calibrated(ds: Dataset, cal: Dataset, urdf: str, base_frame: str,
                         sensor_frame: str, *, cutoff_hz: float | None, gain_std: torch.Tensor,
                         reference_scale: torch.Tensor | None = None,
                         reference_joints: list[int] | tuple[int, ...] = (),
+                        reference_load_friction: dict[str, float] | None = None,
                         load_friction: bool | None = None) -> CalibratedEffort:
     """The payload of ``ds`` through the robot model calibrated on ``cal`` (module doc).
 
@@ -283,6 +301,10 @@ def identify_calibrated(ds: Dataset, cal: Dataset, urdf: str, base_frame: str,
             mass (1 where it calibrated nothing), for the ``reference_joints`` (1-based):
             both recordings' efforts are multiplied by it first, and the arm's weight
             calibrates the gains of the other joints only.
+        reference_load_friction: per joint (``"2"``: ...) the load-dependent friction's
+            mu that a reference pair's difference measured (:class:`~torch_payload.
+            usecases.drive_gains.PairedGains`): it replaces the robot alone's for the
+            payload's torques, and no change of it is fitted there.
         load_friction: scale the payload's torques by the load-dependent friction too
             (default :data:`LOAD_FRICTION`).
 
@@ -298,7 +320,12 @@ def identify_calibrated(ds: Dataset, cal: Dataset, urdf: str, base_frame: str,
     if by_ref:
         assert reference_scale is not None
         ds, cal = _scaled_efforts(ds, reference_scale), _scaled_efforts(cal, reference_scale)
-    model = fit_robot_model(cal, urdf, base_frame, sensor_frame)
+    held = None
+    if reference_load_friction:
+        held = torch.zeros(6, dtype=torch.float64)
+        for key, v in reference_load_friction.items():
+            held[int(key) - 1] = float(v)
+    model = fit_robot_model(cal, urdf, base_frame, sensor_frame, load_friction=held)
     payload_gain = model.gain
     for j in range(1, 7):
         own = math.hypot(CALIBRATED_GAIN_STD,
@@ -308,11 +335,13 @@ def identify_calibrated(ds: Dataset, cal: Dataset, urdf: str, base_frame: str,
         else:  # a reference's joint (its efforts are true torques already), or one whose
             # constant is surer than the weight's gain: the constant is kept for the payload
             payload_gain[j - 1] = 1.0
-    fj = tuple(j - 1 for j in model.gain_joints) if FRICTION_CHANGE and load_friction else ()
+    measured = {int(j) - 1 for j in (reference_load_friction or {})}
+    fj = (tuple(j - 1 for j in model.gain_joints if j - 1 not in measured)
+          if FRICTION_CHANGE and load_friction else ())
     chain = _PayloadTorque(model.prior, payload_gain, load_friction, fj)
     cutoff = DEFAULT_CUTOFF_HZ if cutoff_hz is None else cutoff_hz
     iso = None
-    passes = PASSES if load_friction and bool(model.prior.load_friction.any()) else 1
+    passes = PASSES if load_friction and bool(chain.mu.any()) else 1
     for k in range(max(passes, 2 if fj else 1)):
         iso = isolate_payload(ds, model, chain, cutoff_hz=cutoff, gain_std=gstd,
                               columns=10 + (len(fj) if k else 0), trajectory_id="all")
@@ -344,7 +373,7 @@ def identify_calibrated(ds: Dataset, cal: Dataset, urdf: str, base_frame: str,
         "mass_std_noise": float(iso.covariance_hac[0, 0].clamp_min(0).sqrt()),
         "held_out_rms_Nm": model.held_out_rms.tolist(),
         "calibration_rows": model.rows, "folds": list(model.folds),
-        "load_friction": model.prior.load_friction.tolist() if load_friction else None,
+        "payload_load_friction": chain.mu.tolist() if load_friction else None,
         "terms": list(model.prior.calibration.get("terms", [])),
         "bandwidth_s": iso.bandwidth / iso.rate_hz,
         "trajectories": list(iso.trajectories),

@@ -511,7 +511,10 @@ def identify_payload(
             found = identify_calibrated(
                 ds, cal, text, base_frame, sensor_frame, cutoff_hz=cutoff_hz, gain_std=gstd,
                 reference_scale=scale,
-                reference_joints=list(calibrated.get("calibrated_joints", [])))
+                reference_joints=list(calibrated.get("calibrated_joints", [])),
+                reference_load_friction={
+                    j: v for j, v in calibrated.get("load_friction", {}).items()
+                    if int(j) in calibrated.get("calibrated_joints", [])})
             res, fit_quality = found.result, found.fit_quality
             calibrated = {**calibrated, **found.calibrated}
             notes.extend(found.notes)

@@ -383,8 +383,12 @@ def identify_calibrated(ds: Dataset, cal: Dataset, urdf: str, base_frame: str,
     notes = [
         "robot model: the URDF's rigid bodies with friction (its shape through zero speed), "
         "rotor inertia, offsets, load-dependent friction"
-        + (f" and drive gains from the arm's own weight ({gains}: recorded / URDF torque)"
-           if gains else "")
+        + (" (held at the reference pair's: "
+           + ", ".join(f"J{int(j)} {float(v):.3f}" for j, v in reference_load_friction.items())
+           + ")" if reference_load_friction else "")
+        + (f" and drive gains from the arm's own weight ({gains}: "
+           + ("effort" if not by_ref else "effort scaled by the reference's gains")
+           + " / URDF torque)" if gains else "")
         + f" calibrated on the calibration recording ({model.rows} samples); its error "
         f"judged on held-out halves: {', '.join(f'{v:.2f}' for v in model.held_out_rms)} "
         "N m rms (J1-J6), in the std",

@@ -465,3 +465,26 @@ def test_the_calibrated_model_needs_a_calibration_it_can_halve(
                        r"of at least 400 samples .* found 300"):
         identify_payload(rec["pay"], calibration=short, source="effort",
                          effort_model="calibrated")
+
+
+def test_the_calibrated_model_answers_where_the_weight_calibrates_the_mass(
+        rec: dict[str, Path], monkeypatch: pytest.MonkeyPatch) -> None:
+    """Constants 10 % uncertain: the URDF route is refused (the gains alone leave more than
+    5 % of the box's mass) and its message names the calibrated model; the calibrated model
+    calibrates J2-J4, which carry the mass, on the arm's weight, and J1, J5 and J6's 10 %
+    leave under 5 %: answered. Where its gains' part is still too large it refuses too,
+    naming what would calibrate them but not itself."""
+    import torch_payload.usecases.identify as identify_mod
+
+    with pytest.raises(ValueError, match="--effort-model calibrated"):
+        identify_payload(rec["pay_k"], calibration=rec["cal_k"], source="effort",
+                         gain_std=0.1, effort_model="urdf")
+    ident = identify_payload(rec["pay_k"], calibration=rec["cal_k"], source="effort",
+                             gain_std=0.1, effort_model="calibrated")
+    share = ident.calibrated["mass_std_from_gains"] / float(ident.parameters.mass)
+    assert 0.005 < share < 0.05, share
+    monkeypatch.setattr(identify_mod, "GAIN_REFUSAL_SHARE", 0.5 * share)
+    with pytest.raises(ValueError, match=r"^--reference: the drive gains are not calibrated") as e:
+        identify_payload(rec["pay_k"], calibration=rec["cal_k"], source="effort",
+                         gain_std=0.1, effort_model="calibrated")
+    assert "--effort-model calibrated" not in str(e.value)

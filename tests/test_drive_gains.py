@@ -436,6 +436,7 @@ def test_the_calibrated_model_takes_a_references_gains(unit: dict[str, Path]) ->
     assert abs(cal["load_friction"]["3"] - true_mu[2]) < 0.02, (cal["load_friction"], true_mu)
     assert ident.result.extra is None or not set(ident.result.extra_names) & {
         f"load_friction_change_{j}" for j in cal["load_friction"]}
+    assert "--reference" not in ident.fit_quality.verdict()  # one was given
     assert abs(float(ident.parameters.mass) / PAYLOAD_KG - 1) < 0.05
     assert abs(_z(ident, PAYLOAD_KG)) < 3
 

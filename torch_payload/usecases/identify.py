@@ -515,7 +515,8 @@ def identify_payload(
                 reference_load_friction={
                     j: v for j, v in calibrated.get("load_friction", {}).items()
                     if int(j) in calibrated.get("calibrated_joints", [])})
-            res, fit_quality = found.result, found.fit_quality
+            res = found.result
+            fit_quality = dataclasses.replace(found.fit_quality, referenced=ref_ds is not None)
             calibrated = {**calibrated, **found.calibrated}
             notes.extend(found.notes)
         else:
@@ -799,6 +800,8 @@ class FitQuality:
     scale: float
     #: the route: "wrench" (axes fx..tz), "effort" or "effort_calibrated" (joints J1..J6)
     route: str = "wrench"
+    #: a reference of known mass was given (the verdict does not then ask for one)
+    referenced: bool = False
 
     @property
     def axes(self) -> tuple[str, ...]:
@@ -818,8 +821,9 @@ class FitQuality:
                     f"({self.noise_source}); something the model lacks moves the joints. The "
                     "std holds the residuals' Newey–West and the model's error held out on "
                     "the calibration recording; an error that the payload brings and the "
-                    "robot alone did not show is not in it: check the estimate against a "
-                    "reference of known mass (--reference)")
+                    "robot alone did not show is not in it"
+                    + ("" if self.referenced else ": check the estimate against a "
+                       "reference of known mass (--reference)"))
         if self.fired and self.route == "effort":
             return (f"verdict: the robot model (the URDF's rigid bodies, friction, the "
                     f"calibrated corrections) does not explain these efforts: the residual is "

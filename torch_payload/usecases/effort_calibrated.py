@@ -246,8 +246,11 @@ class _PayloadTorque:
         Y = self.prior.payload_regressor(q, qd, qdd).to(torch.float64)  # (N, 6, 10)
         scale = self.gain.expand(q.shape[0], 6)
         mu = self.mu
-        if self.load_friction and bool(mu.any()):
+        with_mu = self.load_friction and bool(mu.any())
+        extras = bool(self.friction_joints) and self.phi is not None
+        if with_mu or extras:
             tau_rb = self.prior.chain_torques(self.prior.chain_state(q, qd, qdd))
+        if with_mu:
             if self.phi is None:
                 s = torch.sign(tau_rb)
             else:
@@ -258,8 +261,8 @@ class _PayloadTorque:
                                 / torch.where(small, torch.ones_like(tau_p), tau_p))
             scale = scale + mu * coulomb_term(qd, self.prior.coulomb_velocity) * s
         out = Y * scale[..., None]
-        if self.friction_joints and self.phi is not None:
-            tau_rb = self.prior.chain_torques(self.prior.chain_state(q, qd, qdd))
+        if extras:
+            assert self.phi is not None
             tau_p = Y @ self.phi[:10]
             t = coulomb_term(qd, self.prior.coulomb_velocity)
             extra = torch.zeros(*out.shape[:-1], len(self.friction_joints), dtype=out.dtype)
@@ -412,14 +415,9 @@ def _with_warnings(res: IdentificationResult, std: torch.Tensor) -> Identificati
     is not physically consistent."""
     import dataclasses
 
-    from torch_payload.rigid_body import PHI_NAMES
-    from torch_payload.rigid_body.identification import Z_WARN
+    from torch_payload.usecases.identify import _significance_warnings
 
-    phi = res.parameters.phi
-    out = [f"{PHI_NAMES[j]} is not significantly identified ({float(phi[j]):.3g} +- "
-           f"{float(std[j]):.3g}): the motion hardly excited it for this model's error"
-           for j in (0, 4, 7, 9)
-           if float(std[j]) > 0 and abs(float(phi[j])) < Z_WARN * float(std[j])]
+    out = list(_significance_warnings(res, std, "for this model's error"))
     if not res.physically_consistent:
         out.append("estimate is not physically consistent (its pseudo-inertia is not "
                    "positive definite): the inertia is weakly identified from joint efforts")
@@ -441,38 +439,20 @@ def _fit_quality(ds: Dataset, model: RobotModel, iso: Any, cutoff_hz: float) -> 
     from torch_payload.datasets import EFFORT_COLUMNS, QD_COLUMNS
     from torch_payload.models import resolve_features
     from torch_payload.signal import lowpass
-    from torch_payload.sim.noise import NoiseModel
     from torch_payload.usecases.identify import (
         _NOISE_SEED,
         MISFIT_RATIO,
         FitQuality,
-        effort_noise_from_data,
+        effort_noise_model,
     )
 
     frame = ds.frame[ds.frame["trajectory_id"] == iso.trajectory_id]
     fs = resolve_features("effort")
     x, _ = _xy(frame, fs)
     n = len(frame)
-    md = ds.metadata.extra.get("noise")
-    md = md if isinstance(md, dict) else {}
-    given = md.get("effort_std")
-    default = NoiseModel.from_name("realistic")
-    if isinstance(given, list) and len(given) == 6 and max(given) > 0:
-        std = torch.tensor(given, dtype=torch.float64)
-        vstd = float(md.get("velocity_std") or default.velocity_std)
-        src = f"the recording's noise model {md.get('name', '')!r}".replace(" ''", "")
-    elif md:
-        std = torch.tensor(default.effort_std, dtype=torch.float64)
-        vstd = float(md.get("velocity_std") or default.velocity_std)
-        src = (f"the recording is noise-free ({md.get('name', 'none')!r}): the realistic "
-               "model's effort noise as a floor")
-    else:
-        eff = torch.from_numpy(frame[list(EFFORT_COLUMNS)].to_numpy("float64", copy=True))
-        qd = torch.from_numpy(frame[list(QD_COLUMNS)].to_numpy("float64", copy=True))
-        std = effort_noise_from_data(eff, [n])
-        vstd = float(effort_noise_from_data(qd, [n]).max())
-        src = ("estimated from the recording itself (robust spread of the fourth difference "
-               "of its efforts and velocities: white noise and quantisation)")
+    eff = torch.from_numpy(frame[list(EFFORT_COLUMNS)].to_numpy("float64", copy=True))
+    qd = torch.from_numpy(frame[list(QD_COLUMNS)].to_numpy("float64", copy=True))
+    std, vstd, _, src = effort_noise_model(ds, [(eff, qd, [n])])
     gen = torch.Generator().manual_seed(_NOISE_SEED)
     white = torch.randn(n, 6, generator=gen, dtype=torch.float64) * std
     dx = torch.zeros_like(x)

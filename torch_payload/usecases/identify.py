@@ -544,16 +544,15 @@ def identify_payload(
             scales = ", ".join(f"J{j} {v:.4f}" for j, v in calibrated["scale"].items())
             notes.append(f"drive gains calibrated on the reference ({reference_mass:g} kg): "
                          f"true torque / recorded effort = {scales}")
-        elif ref_ds is None and float(gstd.max()) > 0 and effort_model == "calibrated":
-            _refuse_uncertain_gains(res, calibrated, float(gstd.max()), allow_uncertain_gains)
         elif ref_ds is None and float(gstd.max()) > 0:
             _refuse_uncertain_gains(res, calibrated, float(gstd.max()), allow_uncertain_gains)
-            notes.append(
-                f"drive gains not calibrated: the efforts are currents times torque "
-                f"constants, taken as {100 * float(gstd.max()):g} % uncertain per joint (the "
-                "std includes "
-                f"+-{calibrated['mass_std_from_gains']:.3g} kg of mass for it); pass "
-                "--reference with a recording of a known mass to calibrate them")
+            if effort_model == "urdf":  # (the calibrated model's notes say its gains)
+                notes.append(
+                    f"drive gains not calibrated: the efforts are currents times torque "
+                    f"constants, taken as {100 * float(gstd.max()):g} % uncertain per joint "
+                    "(the std includes "
+                    f"+-{calibrated['mass_std_from_gains']:.3g} kg of mass for it); pass "
+                    "--reference with a recording of a known mass to calibrate them")
     solve = time.perf_counter() - t0
     return Identified(result=res, source=source, method=method, body=body,
                       truth=_truth(ds, body), solve_time_s=solve, gripper=gripper, notes=notes,
@@ -1077,19 +1076,15 @@ def effort_noise_from_data(effort: torch.Tensor, lengths: Sequence[int]) -> torc
     return 1.4826 * mad / math.sqrt(float((k**2).sum()))
 
 
-def _effort_fit_quality(ds: Dataset, dyn: RobotDynamics, sigs: Sequence[Signals],
-                        res: IdentificationResult, coulomb_velocity: float,
-                        cutoff_hz: float | None) -> FitQuality:
-    """The effort route's :class:`FitQuality`: the residual per joint (both recordings)
-    beside what the effort noise leaves through the low-pass, plus the joint signals' noise
-    (encoder steps, velocity noise and its differentiation) through the robot's dynamics
-    and the fitted friction (a noisy velocity near a reversal flips the Coulomb term).
-
-    The effort noise is the recording's noise model where it has one; for an imported
-    recording (no model) it is estimated from the efforts themselves
-    (:func:`effort_noise_from_data`); a noise-free simulation gets the ``realistic`` model's
-    as a floor. The std is not rescaled: the effort route's covariance comes from its own
-    residuals already."""
+def effort_noise_model(ds: Dataset, parts: Sequence[tuple[torch.Tensor, torch.Tensor,
+                                                          Sequence[int]]]
+                       ) -> tuple[torch.Tensor, float, float, str]:
+    """The effort noise behind a fit's verdict: ``(6,)`` effort std [N m], velocity std
+    [rad/s], encoder step [rad] and where they came from. The recording's noise model
+    where it has one; a noise-free simulation gets the ``realistic`` model's as a floor; an
+    imported recording (no model) has them estimated from ``parts``, its ``(efforts, qd,
+    trajectory lengths)`` (:func:`effort_noise_from_data`, the largest over the parts; the
+    encoder step is then in the velocity's estimate already)."""
     from torch_payload.sim.noise import NoiseModel
 
     default = NoiseModel.from_name("realistic")
@@ -1106,13 +1101,29 @@ def _effort_fit_quality(ds: Dataset, dyn: RobotDynamics, sigs: Sequence[Signals]
         src = (f"the recording is noise-free ({md.get('name', 'none')!r}): the realistic "
                "model's effort noise as a floor")
     else:
-        est = [effort_noise_from_data(sg.effort, sg.lengths) for sg in sigs]
-        std = torch.stack(est).amax(0)
-        vstd = float(torch.stack([effort_noise_from_data(sg.qd, sg.lengths)
-                                  for sg in sigs]).amax())
-        step = 0.0  # in the velocity noise estimate already, where it matters
+        std = torch.stack([effort_noise_from_data(e, n) for e, _, n in parts]).amax(0)
+        vstd = float(torch.stack([effort_noise_from_data(v, n) for _, v, n in parts]).amax())
+        step = 0.0
         src = ("estimated from the recording itself (robust spread of the fourth difference "
                "of its efforts and velocities: white noise and quantisation)")
+    return std, vstd, step, src
+
+
+def _effort_fit_quality(ds: Dataset, dyn: RobotDynamics, sigs: Sequence[Signals],
+                        res: IdentificationResult, coulomb_velocity: float,
+                        cutoff_hz: float | None) -> FitQuality:
+    """The effort route's :class:`FitQuality`: the residual per joint (both recordings)
+    beside what the effort noise leaves through the low-pass, plus the joint signals' noise
+    (encoder steps, velocity noise and its differentiation) through the robot's dynamics
+    and the fitted friction (a noisy velocity near a reversal flips the Coulomb term).
+
+    The effort noise is the recording's noise model where it has one; for an imported
+    recording (no model) it is estimated from the efforts themselves
+    (:func:`effort_noise_from_data`); a noise-free simulation gets the ``realistic`` model's
+    as a floor. The std is not rescaled: the effort route's covariance comes from its own
+    residuals already."""
+    std, vstd, step, src = effort_noise_model(
+        ds, [(sg.effort, sg.qd, sg.lengths) for sg in sigs])
     # the fitted viscous / Coulomb coefficients (the calibration's friction group) in the
     # friction regressor's column order
     names = list(res.extra_names)
@@ -1166,9 +1177,11 @@ def _scaled(res: IdentificationResult, scale: float) -> IdentificationResult:
 _NOT_SIGNIFICANT = " is not significantly identified ("
 
 
-def _significance_warnings(res: IdentificationResult, std: torch.Tensor) -> tuple[str, ...]:
+def _significance_warnings(res: IdentificationResult, std: torch.Tensor,
+                           why: str = "for this noise level (the std scaled by the misfit)"
+                           ) -> tuple[str, ...]:
     """``res.warnings`` with the significance lines of m, Jxx, Jyy, Jzz (the solver's test,
-    |estimate| < Z_WARN std) made again with ``std``."""
+    |estimate| < Z_WARN std) made again with ``std``; ``why`` ends each line."""
     kept = tuple(w for w in res.warnings if _NOT_SIGNIFICANT not in w)
     phi = res.parameters.phi
     again = []
@@ -1176,7 +1189,7 @@ def _significance_warnings(res: IdentificationResult, std: torch.Tensor) -> tupl
         est, s = float(phi[j]), float(std[j])
         if s > 0 and abs(est) < Z_WARN * s:
             again.append(f"{PHI_NAMES[j]}{_NOT_SIGNIFICANT}{est:.3g} +- {s:.3g}): the motion "
-                         "hardly excited it for this noise level (the std scaled by the misfit)")
+                         f"hardly excited it {why}")
     return kept + tuple(again)
 
 

@@ -14,7 +14,7 @@ from torch_payload.kinematics import SensorKinematics
 from torch_payload.rigid_body import predict_wrench
 from torch_payload.sim import GenerationConfig, default_urdf_path, generate_dataset
 from torch_payload.sim import generate as generate_module
-from torch_payload.sim.plant import PlantParameters
+from torch_payload.sim.plant import EFFECTS, PlantParameters
 from torch_payload.usecases.identify import identify_payload
 
 BASE = GenerationConfig(dataset="excitation", trajectories=2, seed=4, excitation_duration=5.0,
@@ -169,3 +169,29 @@ def test_a_units_ripple_is_drawn_from_the_real_spectrum() -> None:
                                [0.912, 1.005, 1.118, 0.919, 0.859, 0.876], atol=5e-4)
     assert PlantParameters.from_dict(
         PlantParameters.make("perturbed", 4).to_dict()) == PlantParameters.make("perturbed", 4)
+
+
+def test_load_friction_leaves_the_weights_gain_identifiable(tmp_path: Path) -> None:
+    """A unit with drive gains and load-dependent friction only (noise-free): the calibrated
+    robot model finds the gains of J2 / J3 from the arm's weight within 0.4 % and mu within
+    0.01 of the unit's. The friction acts on the torque the links load the gear with; when it
+    took the motor's whole torque (the joint's own friction and damping in it), it added a
+    torque even in qd that the real UR10e's currents do not show, and the gains came out
+    1.6 / 2.3 % high."""
+    from torch_payload.description.paths import urdf_text
+    from torch_payload.usecases.effort_calibrated import fit_robot_model
+
+    out = tmp_path / "cal.parquet"
+    keep = ("motor_gain", "load_friction")
+    generate_dataset(GenerationConfig(
+        dataset="excitation", trajectories=1, seed=11, noise="none", excitation_duration=20.0,
+        plant="perturbed", plant_seed=1,
+        plant_without=tuple(e for e in EFFECTS if e not in keep)), out, progress=False)
+    ds = read_dataset(out)
+    unit = PlantParameters.from_dict(ds.metadata.extra["plant_true"])
+    model = fit_robot_model(ds, urdf_text(None), "base", "ft_frame")
+    assert model.gain_joints[:2] == [2, 3]
+    for j in (1, 2):
+        g = unit.torque_gain[j]
+        assert abs(float(model.gain[j]) / g - 1) < 0.004, (model.gain, unit.torque_gain)
+        assert abs(float(model.prior.load_friction[j]) - g * unit.load_friction[j]) < 0.01

@@ -105,3 +105,35 @@ def test_recorded_qdd_is_the_integrators_acceleration(loaded_sim: Simulator) -> 
         np.testing.assert_allclose(d.qacc, rec.qdd[k], rtol=1e-8, atol=1e-8)
         np.testing.assert_allclose(d.sensordata[loaded_sim.plant.ft_slice], rec.wrench[k],
                                    rtol=1e-8, atol=1e-8)
+
+
+def test_link_torques_are_newton_euler_of_links_and_payload(loaded_sim: Simulator) -> None:
+    """The torque the load-dependent friction scales (:meth:`Simulator.link_torques`): the
+    links', gripper's and payload's rigid-body torques by the project's own Newton–Euler
+    chain (an oracle independent of MuJoCo), without the joint's rotor inertia, damping or
+    friction, at the recording's steps (where it is evaluated, the rest interpolated)."""
+    from torch_payload.description.paths import urdf_text
+    from torch_payload.kinematics import ChainDynamics
+
+    planner = TrajectoryPlanner(loaded_sim.plant, "cartesian")
+    rng = np.random.default_rng(4)
+    traj = planner.plan_line(planner.start_configuration(rng), rng)
+    h = loaded_sim.timestep
+    t = np.arange(int(np.ceil(traj.duration / h)) + 2) * h
+    q, qd, _ = traj.evaluate(t)
+    tau = loaded_sim.link_torques(q, qd)
+    k = np.arange(0, len(t) - 1, loaded_sim.decimation)
+    qdd = (qd[k + 1] - qd[k]) / h
+    dyn = ChainDynamics(6, urdf_text(None), base_frame="base", sensor_frame="ft_frame")
+    qt, qdt, qddt = (torch.from_numpy(a.copy()) for a in (q[k], qd[k], qdd))
+    phi = loaded_sim.plant.phi_payload
+    assert phi is not None
+    oracle = (dyn.chain_torques(dyn.chain_state(qt, qdt, qddt))
+              + dyn.payload_regressor(qt, qdt, qddt) @ phi.phi.to(torch.float64))
+    scale = float(oracle.abs().max())
+    assert scale > 10.0  # the shoulder holds the arm: not a comparison of zeros
+    np.testing.assert_allclose(tau[k], oracle.numpy(), rtol=0, atol=1e-8 * scale)
+    # the joint's own rotor inertia and damping are not in it (a UR5's: 0.57 kg m^2 and
+    # 5-7 N m s at the shoulder, far above the tolerance)
+    m = loaded_sim.plant.model
+    assert np.abs(m.dof_armature[:3] * qdd[:, :3]).max() > 1e-3 * scale

@@ -13,10 +13,20 @@ real UR5 differs from its URDF; ``--plant perturbed --plant-seed K`` simulates o
   ``(f_s - f_c) exp(-(qd / v_s)^2) sign(qd)`` with ``f_s / f_c`` in U[1.1, 1.5] and
   ``v_s`` in U[0.01, 0.1] rad/s — the usual shape of harmonic-drive friction. And a
   Coulomb friction that grows with the torque the joint carries,
-  ``-mu |tau| tanh(qd / 0.02 rad/s)`` with ``mu`` in U[0.03, 0.08] on the shoulder and
+  ``-mu |tau_l| tanh(qd / 0.02 rad/s)`` with ``mu`` in U[0.03, 0.08] on the shoulder and
   elbow joints (1-3) and none on the wrists: measured on the real UR10e (J1 0.03, J2 0.064,
   J3 0.071, J4-J6 not significant; smooth through zero, Coulomb level at 0.02-0.05 rad/s,
-  no Stribeck peak there).
+  no Stribeck peak there). ``tau_l`` is the load torque the links put on the gear (the
+  rigid-body inverse dynamics of links, gripper and payload,
+  :meth:`~torch_payload.sim.Simulator.link_torques`), the load of the load-dependent dry
+  friction models of the identification literature (e.g. Hamon, Gautier, Garrec, IROS
+  2010). Earlier units took the motor's whole torque, the joint's own rotor inertia,
+  damping and friction in it: a friction of the friction, a torque even in qd of
+  ``mu (f_v |qd| + f_c)``, that pushed the arm's weight's drive gains 1.6 / 2.3 % high
+  (unit 1, J2 / J3, noise-free; ``tests/sim/test_sim_plant.py``) and that the real
+  UR10e's currents do not show (a column ``sign(tau) |qd|`` beside the calibrated model's
+  terms moved its gains by at most 0.2 % and no held-out error down; one-off,
+  2026-12-18).
 - **Motors**: the current-to-torque gain off by U[-17 %, +17 %] per joint, so the recorded
   effort is ``gain * applied torque`` (a current read with constants that are not the
   unit's: on the real UR10e of ``benchmarks/real_ur10e.py`` the published identified
@@ -199,8 +209,8 @@ class PlantParameters:
         Args:
             q, qd: (n, 6) joint positions [rad] and velocities [rad/s].
             coulomb: (6,) the plant's Coulomb friction [N m]; rated: (6,) rated torques.
-            torque: (n, 6) the torques the joints carry [N m] (the load-dependent friction;
-                none without).
+            torque: (n, 6) the load torques of the joints' gears [N m] (the load-dependent
+                friction's; none without it).
         """
         fs = (np.asarray(self.stribeck_ratio) - 1.0) * coulomb
         vs = np.asarray(self.stribeck_velocity)

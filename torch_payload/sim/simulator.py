@@ -15,6 +15,7 @@ Euler integrator (see :mod:`torch_payload.sim.model`).
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import mujoco
@@ -104,6 +105,9 @@ class Simulator:
         self._coulomb = robot.array("friction")  # the controller knows the nominal values
         self._kv = np.asarray(self.gains.kv)
         self._rated = robot.array("effort")
+        # link_torques()'s model: the plant without constraints (frictionloss, limits)
+        self._link_model: mujoco.MjModel | None = None
+        self._link_data: mujoco.MjData | None = None
 
     @property
     def timestep(self) -> float:
@@ -125,6 +129,38 @@ class Simulator:
             inverse(m, d)
             out[i] = frc
         return out
+
+    def link_torques(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
+        """The torque the links load each joint's gear with along a pass, (nstep, 6) [N m]
+        at the steps 0..nstep-1 of ``qpos``, ``qvel`` (nstep + 1, 6): the plant's rigid-body
+        inverse dynamics (links, gripper, payload), without the joint's own rotor inertia,
+        damping and friction, which act on the motor's side of the load. Evaluated at the
+        recording's steps (the acceleration of the Euler step, exact) and interpolated
+        linearly to the physics steps, as the feed-forward is."""
+        m = self.plant.model
+        if self._link_model is None:
+            self._link_model = copy.deepcopy(m)
+            self._link_model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+            self._link_data = mujoco.MjData(self._link_model)
+        lm, d = self._link_model, self._link_data
+        assert d is not None
+        idx = self.plant.joint_qpos
+        nstep = len(qpos) - 1
+        h = self.timestep
+        coarse = np.unique(np.r_[np.arange(0, nstep, self.decimation), nstep - 1])
+        out = np.empty((len(coarse), len(idx)))
+        for i, k in enumerate(coarse):
+            d.qpos[idx], d.qvel[idx] = qpos[k], qvel[k]
+            d.qacc[idx] = (qvel[k + 1] - qvel[k]) / h
+            mujoco.mj_inverse(lm, d)
+            out[i] = d.qfrc_inverse[idx]
+        # qfrc_inverse = M qacc + bias - passive, with the rotor inertia in M and the passive
+        # force -damping qd: both taken back out
+        acc = (qvel[coarse + 1] - qvel[coarse]) / h
+        out -= (np.asarray(lm.dof_armature)[idx] * acc
+                + np.asarray(lm.dof_damping)[idx] * qvel[coarse])
+        steps = np.arange(nstep)
+        return np.stack([np.interp(steps, coarse, out[:, j]) for j in range(len(idx))], 1)
 
     def controls(self, traj: Trajectory) -> tuple[np.ndarray, np.ndarray]:
         """Per-step actuator controls (nstep, 12) and the planned q_ref (nstep, 6)."""
@@ -159,8 +195,9 @@ class Simulator:
         """Execute ``traj`` from rest at its start and record it at the recording rate.
 
         On a perturbed plant, the Stribeck friction, the torque ripple and the
-        load-dependent friction (functions of the joint state and torque that MuJoCo's
-        joints do not model) act as applied joint torques,
+        load-dependent friction (functions of the joint state and, the last, of the links'
+        load torque, :meth:`link_torques`, that MuJoCo's joints do not model) act as
+        applied joint torques,
         evaluated along a first pass of the same trajectory (one fixed-point iteration:
         the tracking controller keeps the two passes' states within milliradians), and
         the recorded effort is the motor's current reading, ``torque_gain * torque``,
@@ -179,7 +216,8 @@ class Simulator:
         qpos, qvel, sensor = self._rollout(s0, ctrl, int(sig.mjSTATE_CTRL))
         if self.unit.has_joint_disturbance:
             coulomb = np.asarray(m.dof_frictionloss)[self.plant.joint_qpos]
-            carried = sensor[:, self.plant.effort_slice]  # the first pass's joint torques
+            carried = (self.link_torques(qpos, qvel) if any(self.unit.load_friction)
+                       else None)
             dist = self.unit.joint_disturbance(qpos[:-1], qvel[:-1], coulomb, self._rated,
                                                carried)
             applied = np.zeros((nstep, m.nv))

@@ -489,3 +489,28 @@ def test_the_calibrated_model_answers_where_the_weight_calibrates_the_mass(
         identify_payload(rec["pay_k"], calibration=rec["cal_k"], source="effort",
                          gain_std=0.1, effort_model="calibrated")
     assert "--effort-model calibrated" not in str(e.value)
+
+
+def test_the_robot_models_inputs_are_smoothed_against_their_noise(tmp_path: Path) -> None:
+    """Errors in variables: a noisy qd (and the qdd differentiated from it) in the robot
+    model's rows biases the drive gain that the arm's weight calibrates. The perturbed
+    unit 4 with its drive gains alone, realistic noise, 20 s: with the recorded inputs J2's
+    gain comes out more than 1 % high; with qd and qdd low-passed first (the route's
+    default) within 0.5 % of the unit's, and its held-out error smaller."""
+    from torch_payload.description.paths import urdf_text
+    from torch_payload.sim.plant import EFFECTS, PlantParameters
+    from torch_payload.usecases.effort_calibrated import fit_robot_model
+
+    out = tmp_path / "cal.parquet"
+    generate_dataset(GenerationConfig(
+        dataset="excitation", trajectories=1, seed=11, noise="realistic",
+        excitation_duration=20.0, plant="perturbed", plant_seed=4,
+        plant_without=tuple(e for e in EFFECTS if e != "motor_gain")), out, progress=False)
+    ds = read_dataset(out)
+    true = PlantParameters.from_dict(ds.metadata.extra["plant_true"]).torque_gain
+    raw = fit_robot_model(ds, urdf_text(None), "base", "ft_frame", cutoff_hz=None)
+    smooth = fit_robot_model(ds, urdf_text(None), "base", "ft_frame")
+    assert float(raw.gain[1]) / true[1] - 1 > 0.01, (raw.gain, true)
+    for j in (1, 2):
+        assert abs(float(smooth.gain[j]) / true[j] - 1) < 0.005, (smooth.gain, true)
+    assert bool((smooth.held_out_rms[:3] < raw.held_out_rms[:3]).all())

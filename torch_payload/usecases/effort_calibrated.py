@@ -8,8 +8,9 @@ over both recordings, with the drive gains as given. Here the work is split as t
 study's serial isolation splits it:
 
 1. The robot alone: a :class:`~torch_payload.models.RigidBodyPrior` calibrated on the
-   calibration recording (:meth:`~torch_payload.models.RigidBodyPrior.calibrate`, its
-   default terms: per-joint friction with its shape through zero speed, rotor inertia,
+   calibration recording, its qd and qdd low-passed at the isolation's cut-off first
+   (:data:`CALIBRATION_CUTOFF_HZ`; :meth:`~torch_payload.models.RigidBodyPrior.calibrate`,
+   its default terms: per-joint friction with its shape through zero speed, rotor inertia,
    offset, load-dependent friction, and the drive gain ``g_j`` of the joints that carry the
    arm's weight, from that weight: the URDF's links say what torque the weight needs, the
    recording what effort was recorded for it).
@@ -97,6 +98,17 @@ LOAD_FRICTION: bool = True
 FRICTION_CHANGE: bool = True
 #: The robot model's calibration terms (:data:`~torch_payload.models.prior.CALIBRATION_TERMS`).
 TERMS: tuple[str, ...] = DEFAULT_CALIBRATION_TERMS
+#: The low-pass [Hz] of the robot model's inputs qd and qdd before its calibration (zero
+#: phase, each trajectory on its own): :func:`fit_robot_model`'s default; the route passes
+#: the isolation's cut-off (the same 10 Hz by default,
+#: :data:`~torch_payload.usecases.effort_isolation.DEFAULT_CUTOFF_HZ`). A qd with noise
+#: (and the qdd differentiated from it) biases the fitted drive gains: on the simulated
+#: perturbed unit 4 with its gains alone and realistic noise, J2's came out 1.3 % high with
+#: the recorded inputs and 0.06 % with these, and the box's mass -2.3 % against -0.8 %
+#: (noise-free: -0.9 %); over units 1-5 with every effect the worst miss without a
+#: reference went from 5.0 % to 3.5 %, while the real UR10e's pair moved by < 0.05 points
+#: (its qd is the controller's, smoother; one-off, 2026-12-18).
+CALIBRATION_CUTOFF_HZ: float = 10.0
 #: Isolation passes with the load-dependent friction: the first at sign(tau_rb), then at the
 #: secant of the estimate before (and the friction change's columns at it). On the real
 #: UR10e's pair a third pass moved the mass by less than 0.03 g (one-off, 2026-12-18).
@@ -181,10 +193,12 @@ def _halves(frame: Any) -> np.ndarray:
 
 
 def fit_robot_model(cal: Dataset, urdf: str, base_frame: str, sensor_frame: str, *,
-                    load_friction: torch.Tensor | None = None) -> RobotModel:
+                    load_friction: torch.Tensor | None = None,
+                    cutoff_hz: float | None = CALIBRATION_CUTOFF_HZ) -> RobotModel:
     """Steps 1-2 of the module doc on the calibration recording ``cal``; with
     ``load_friction`` ``(6,)`` (a reference pair's mu) that term is held at it and the
-    rest fitted around it.
+    rest fitted around it. The model's inputs qd and qdd are low-passed first
+    (:func:`_smoothed_inputs`, ``cutoff_hz``; None: as recorded).
 
     Raises:
         ValueError: a calibration recording too short to be halved (names it)."""
@@ -199,6 +213,8 @@ def fit_robot_model(cal: Dataset, urdf: str, base_frame: str, sensor_frame: str,
                          f"samples (halved to judge the model on rows it was not fitted to), "
                          f"found {len(frame)}")
     x, y = _xy(frame, fs)
+    if cutoff_hz is not None:
+        x = _smoothed_inputs(x, frame, fs, cal.metadata.sample_rate_hz, cutoff_hz)
     prior = RigidBodyPrior(fs, urdf, base_frame=base_frame, sensor_frame=sensor_frame)
     terms = TERMS
     if load_friction is not None:
@@ -220,6 +236,25 @@ def fit_robot_model(cal: Dataset, urdf: str, base_frame: str, sensor_frame: str,
     prior.calibrate(x, y, terms=terms)
     return RobotModel(prior=prior, held_out_rms=(sq / 2).sqrt(), rows=len(frame),
                       folds=(n_a, n_b), gain_halves=(gains[0], gains[1]))
+
+
+def _smoothed_inputs(x: torch.Tensor, frame: Any, fs: Any, rate_hz: float,
+                     cutoff_hz: float) -> torch.Tensor:
+    """``x`` with its qd and qdd columns zero-phase low-passed at ``cutoff_hz``, each
+    trajectory on its own (one too short for the filter's edges kept as recorded). The
+    efforts are not filtered: their noise is the least-squares' own; noise in the
+    regressors is not, it biases what it multiplies (errors in variables)."""
+    from torch_payload.datasets import QD_COLUMNS, QDD_COLUMNS
+    from torch_payload.signal import lowpass, lowpass_padlen
+
+    cols = torch.tensor([list(fs.inputs).index(c) for c in (*QD_COLUMNS, *QDD_COLUMNS)])
+    out = x.clone()
+    tid = frame["trajectory_id"].to_numpy()
+    for k in np.unique(tid):
+        rows = torch.from_numpy(np.flatnonzero(tid == k))
+        if len(rows) > lowpass_padlen():
+            out[rows[:, None], cols] = lowpass(x[rows][:, cols], rate_hz, cutoff_hz, axis=0)
+    return out
 
 
 class _PayloadTorque:
@@ -328,7 +363,9 @@ def identify_calibrated(ds: Dataset, cal: Dataset, urdf: str, base_frame: str,
         held = torch.zeros(6, dtype=torch.float64)
         for key, v in reference_load_friction.items():
             held[int(key) - 1] = float(v)
-    model = fit_robot_model(cal, urdf, base_frame, sensor_frame, load_friction=held)
+    cutoff = DEFAULT_CUTOFF_HZ if cutoff_hz is None else cutoff_hz
+    model = fit_robot_model(cal, urdf, base_frame, sensor_frame, load_friction=held,
+                            cutoff_hz=cutoff)
     payload_gain = model.gain
     for j in range(1, 7):
         own = math.hypot(CALIBRATED_GAIN_STD,
@@ -342,7 +379,6 @@ def identify_calibrated(ds: Dataset, cal: Dataset, urdf: str, base_frame: str,
     fj = (tuple(j - 1 for j in model.gain_joints if j - 1 not in measured)
           if FRICTION_CHANGE and load_friction else ())
     chain = _PayloadTorque(model.prior, payload_gain, load_friction, fj)
-    cutoff = DEFAULT_CUTOFF_HZ if cutoff_hz is None else cutoff_hz
     iso = None
     passes = PASSES if load_friction and bool(chain.mu.any()) else 1
     for k in range(max(passes, 2 if fj else 1)):

@@ -124,6 +124,20 @@ def _identify(data: Path, cal: Path, effort_model: str = "urdf", **kw: Any) -> d
             "time_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
 
 
+def _online(data: Path, cal: Path, model: str, case: str) -> dict[str, Any]:
+    """``identify-online --source effort --effort-model model`` over ``data``, driven
+    per sample as a controller would (``per_sample``: the step timed whole)."""
+    from torch_payload.usecases.online import run_online
+
+    run = run_online(data, calibration=cal, source="effort", effort_model=model,
+                     per_sample=True, robot=ROOT / "urdf" / "ur10e.urdf", base_frame="base",
+                     sensor_frame="tool0")
+    m, s = float(run.final.mass), float(run.std[-1, 0])
+    return {"case": case, "model": model, "mass_kg": m, "mass_std": s,
+            "error_pct": 100 * (m / MASS_KG - 1), "z": (m - MASS_KG) / s,
+            "step_us": run.update_us_median}
+
+
 def _fresh_identify(data: Path, cal: Path, model: str) -> dict[str, float]:
     """The first ``identify_payload`` of a new interpreter, one thread, after the package's
     import: wall and CPU seconds."""
@@ -214,6 +228,11 @@ def _shipped() -> dict[str, Any]:
                 add(f"{name}, controller's constants, no reference", MASS_KG, datc, calc)
             for a, b in itertools.pairwise(runs):
                 add(f"payload-free, controller's: {b.stem[3:]} vs {a.stem[3:]}", 0.0, b, a)
+        # identify-online --source effort on the pair, both models, both constants
+        online = [_online(dat, cal, model, label)
+                  for label, (dat, cal) in (("authors' constants", (load, unload)),
+                                            ("controller's constants", (load_c, unload_c)))
+                  for model in EFFORT_MODELS]
         # the issue's timing: the whole identify of a 50 s, 100 Hz recording (with its 40 s
         # calibration) on one thread, files read and everything; median of 3
         import torch
@@ -236,7 +255,8 @@ def _shipped() -> dict[str, Any]:
         r["error_pct"] = (100 * (r["mass_kg"] - r["truth_kg"]) / r["truth_kg"]
                           if r["truth_kg"] else None)
         r["z"] = (r["mass_kg"] - r["truth_kg"]) / r["mass_std"]
-    result = {"import_s": import_s, "rows": rows, "identify_50s_one_thread_s": times,
+    result = {"import_s": import_s, "rows": rows, "online": online,
+              "identify_50s_one_thread_s": times,
               "identify_50s_one_thread_cpu_s": cpu, "identify_50s_fresh_process": fresh,
               "torque_constants": AUTHORS_GAINS}
     lines = [
@@ -295,6 +315,14 @@ def _shipped() -> dict[str, Any]:
                   f"of the process median {cpu[m][1]:.2f} s, worst {cpu[m][2]:.2f} s; "
                   f"the first call of a fresh process {fresh[m]['wall_s']:.2f} s wall, "
                   f"{fresh[m]['cpu_s']:.2f} s CPU (target 2 s)."]
+    lines += ["", "`identify-online --source effort` over the pair (the recursive estimator "
+              "sample by sample, causal filtering; its final estimate):", "",
+              "| constants | model | final mass kg | std kg | error | z | step us (median) |",
+              "|---|---|---|---|---|---|---|"]
+    for o in online:
+        lines.append(f"| {o['case']} | {o['model']} | {o['mass_kg']:.3f} | "
+                     f"{o['mass_std']:.3f} | {o['error_pct']:+.1f} % | {o['z']:+.2f} | "
+                     f"{o['step_us']:.0f} |")
     lines += ["", f"Import of {4 + len(runs)} recordings: {import_s:.1f} s. Each identify "
               "includes reading the files and the calibration (times on a shared 2-core "
               "machine; the CPU time is what the other load does not inflate)."]

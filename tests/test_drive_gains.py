@@ -514,3 +514,45 @@ def test_the_robot_models_inputs_are_smoothed_against_their_noise(tmp_path: Path
     for j in (1, 2):
         assert abs(float(smooth.gain[j]) / true[j] - 1) < 0.005, (smooth.gain, true)
     assert bool((smooth.held_out_rms[:3] < raw.held_out_rms[:3]).all())
+
+
+def test_online_effort_route_goes_through_the_calibrated_model(unit: dict[str, Path]) -> None:
+    """identify-online on the perturbed unit's currents: ``auto`` takes the calibrated robot
+    model (its gains from the arm's weight scale the payload's torques), within 3 % where
+    the URDF's torques leave it more than 8 % off (-0.4 / -11.6 % measured), with |z| < 3;
+    the controller's per-sample step gives the same numbers as the vectorised rows."""
+    from torch_payload.usecases.online import calibrate, run_online
+
+    old = run_online(unit["pay"], calibration=unit["cal"], source="effort",
+                     effort_model="urdf")
+    assert abs(float(old.final.mass) / PAYLOAD_KG - 1) > 0.08
+    assert old.to_dict()["calibrated"] == {"effort_model": "urdf"}
+    cal = calibrate(unit["cal"])
+    assert cal.robot_model is not None  # auto: currents times constants
+    run = run_online(unit["pay"], calibration=cal, source="effort")
+    m, s = float(run.final.mass), float(run.std[-1, 0])
+    assert abs(m / PAYLOAD_KG - 1) < 0.03
+    assert abs(m - PAYLOAD_KG) / s < 3
+    d = run.to_dict()["calibrated"]
+    assert d["effort_model"] == "calibrated" and set(d["gain"]) >= {"2", "3"}
+    assert any("robot model calibrated" in n for n in run.notes)
+    step = run_online(unit["pay"], calibration=cal, source="effort", per_sample=True)
+    np.testing.assert_allclose(step.estimate, run.estimate, rtol=0, atol=1e-9)
+
+
+def test_online_calibrated_model_refusals_are_one_line(
+        unit: dict[str, Path], capsys: pytest.CaptureFixture[str]) -> None:
+    """The calibrated robot model is built for parallel filtering; an unknown model name is
+    named."""
+    from torch_payload.cli import main
+    from torch_payload.usecases.online import calibrate
+
+    with pytest.raises(ValueError, match="--effort-model: the calibrated robot model"):
+        calibrate(unit["cal"], effort_model="calibrated", filtering="signals")
+    with pytest.raises(ValueError, match="--effort-model: expected one of"):
+        calibrate(unit["cal"], effort_model="gp")
+    assert main(["identify-online", "--data", str(unit["pay"]), "--calibration",
+                 str(unit["cal"]), "--source", "effort", "--effort-model", "calibrated",
+                 "--filtering", "signals"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--effort-model" in err[0], err

@@ -82,7 +82,7 @@ def run_identify_online(args: argparse.Namespace) -> int:
             memory_s=math.inf if args.memory <= 0 else args.memory, detect=not args.no_detect,
             robot=args.robot, base_frame=args.base_frame, sensor_frame=args.sensor_frame,
             cutoff_hz=cutoff, filtering=args.filtering, per_sample=args.per_sample,
-            gain_std=args.gain_std)
+            gain_std=args.gain_std, effort_model=args.effort_model)
     except _errors() as err:
         return _fail("identify-online", err)
     if args.json:
@@ -151,6 +151,12 @@ def add_parsers(subparsers: Any) -> None:
                    help="effort route: relative std of the drive gains, carried into the std "
                         "(default 0.1 for efforts imported as currents times given "
                         "constants, 0.05 for the controller's own, 0 for torques)")
+    p.add_argument("--effort-model", default="auto", choices=("auto", "urdf", "calibrated"),
+                   help="effort source: urdf (the efforts minus the URDF's torques, the "
+                        "joints' friction as unknowns), calibrated (minus the robot model "
+                        "calibrated on --calibration, its drive gains from the arm's own "
+                        "weight, which scale the payload's torques too) or auto (default: "
+                        "calibrated for currents times torque constants, urdf for torques)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--every", type=_every, default=1.0,
                    help="print the running estimate every this many seconds (default 1; "

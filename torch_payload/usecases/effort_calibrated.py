@@ -71,7 +71,7 @@ from torch_payload.rigid_body import InertialParameters
 from torch_payload.rigid_body.identification import IdentificationResult
 
 __all__ = ["CALIBRATED_GAIN_STD", "EFFORT_MODELS", "CalibratedEffort", "RobotModel",
-           "fit_robot_model", "identify_calibrated", "resolve_effort_model"]
+           "fit_robot_model", "identify_calibrated", "payload_gains", "resolve_effort_model"]
 
 #: ``identify --effort-model``: ``urdf`` (one joint solve with the URDF's links and the
 #: gains as given) or ``calibrated`` (this module).
@@ -257,6 +257,27 @@ def _smoothed_inputs(x: torch.Tensor, frame: Any, fs: Any, rate_hz: float,
     return out
 
 
+def payload_gains(model: RobotModel, gain_std: torch.Tensor, by_reference: set[int] | None = None
+                  ) -> tuple[torch.Tensor, torch.Tensor]:
+    """The drive gains that scale the payload's torques and their relative std, ``(6,)``
+    each (module doc): the arm's weight's where it was fitted and the constants'
+    ``gain_std`` is larger than that gain's own (:data:`CALIBRATED_GAIN_STD` with the
+    halves' spread in quadrature); else 1 (the efforts as recorded) with the constants'
+    std, and so on the joints a reference calibrated (``by_reference``, 1-based: their
+    efforts are true torques already)."""
+    gain = model.gain
+    gstd = gain_std.to(torch.float64).clone()
+    by_ref = by_reference or set()
+    for j in range(1, 7):
+        own = math.hypot(CALIBRATED_GAIN_STD,
+                         float(model.gain_spread[j - 1] / model.gain[j - 1]))
+        if j in model.gain_joints and j not in by_ref and gstd[j - 1] > own:
+            gstd[j - 1] = own
+        else:
+            gain[j - 1] = 1.0
+    return gain, gstd
+
+
 class _PayloadTorque:
     """The payload's joint torques as the model records them (module doc, step 3): the
     chain's payload regressor times ``gain + load friction`` per row and joint."""
@@ -353,7 +374,6 @@ def identify_calibrated(ds: Dataset, cal: Dataset, urdf: str, base_frame: str,
     from torch_payload.usecases.effort_isolation import DEFAULT_CUTOFF_HZ, isolate_payload
 
     load_friction = LOAD_FRICTION if load_friction is None else load_friction
-    gstd = gain_std.to(torch.float64).clone()
     by_ref = {int(j) for j in reference_joints}
     if by_ref:
         assert reference_scale is not None
@@ -366,15 +386,7 @@ def identify_calibrated(ds: Dataset, cal: Dataset, urdf: str, base_frame: str,
     cutoff = DEFAULT_CUTOFF_HZ if cutoff_hz is None else cutoff_hz
     model = fit_robot_model(cal, urdf, base_frame, sensor_frame, load_friction=held,
                             cutoff_hz=cutoff)
-    payload_gain = model.gain
-    for j in range(1, 7):
-        own = math.hypot(CALIBRATED_GAIN_STD,
-                         float(model.gain_spread[j - 1] / model.gain[j - 1]))
-        if j in model.gain_joints and j not in by_ref and gstd[j - 1] > own:
-            gstd[j - 1] = own
-        else:  # a reference's joint (its efforts are true torques already), or one whose
-            # constant is surer than the weight's gain: the constant is kept for the payload
-            payload_gain[j - 1] = 1.0
+    payload_gain, gstd = payload_gains(model, gain_std, by_ref)
     measured = {int(j) - 1 for j in (reference_load_friction or {})}
     fj = (tuple(j - 1 for j in model.gain_joints if j - 1 not in measured)
           if FRICTION_CHANGE and load_friction else ())

@@ -428,7 +428,20 @@ class FastPrior:
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         q, qd, qdd = x[:, self.q], x[:, self.qd], x[:, self.qdd]
-        if len(x) == 1:
+        effort, out = self._efforts(q, qd, qdd)
+        wrench = out[:, self.n:].reshape(-1, 6, 10) @ self.phi_gripper
+        return np.concatenate((effort, wrench), 1)[:, self.target]
+
+    def efforts(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """The prior's efforts and the links' rigid-body torques ``tau_rb``, ``(B, n)``
+        each, at ``q, qd, qdd`` ``(B, n)``."""
+        effort, out = self._efforts(q, qd, qdd)
+        return effort, out[:, :self.n]
+
+    def _efforts(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        if len(q) == 1:
             out = np.asarray(self.kernel.scalar(*q[0].tolist(), *qd[0].tolist(),
                                                 *qdd[0].tolist()))[None]
         else:
@@ -443,8 +456,7 @@ class FastPrior:
             angle = q[..., None] * self.ripple_w
             effort = effort + (np.sin(angle) * self.ripple[..., 0]
                                + np.cos(angle) * self.ripple[..., 1]).sum(-1)
-        wrench = out[:, n:].reshape(-1, 6, 10) @ self.phi_gripper
-        return np.concatenate((effort, wrench), 1)[:, self.target]
+        return effort, out
 
 
 class LivePredictor:

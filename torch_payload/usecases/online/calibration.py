@@ -66,6 +66,11 @@ class Calibration:
     #: signals, the older way)
     filtering: str = "regressor"
     coulomb_velocity: float = 0.0
+    #: the effort route's robot model calibrated on the robot alone
+    #: (:class:`~torch_payload.usecases.online.calibrated.OnlineRobotModel`; the effort
+    #: model ``calibrated``), whose prediction the route subtracts and whose gains scale the
+    #: payload's torques; None: the URDF's torques (``urdf``), the friction as unknowns
+    robot_model: Any = None
 
 
 def calibrate(
@@ -77,6 +82,7 @@ def calibrate(
     cutoff_hz: float | None = DEFAULT_CUTOFF_HZ,
     effort: bool = True,
     filtering: str = "regressor",
+    effort_model: str = "auto",
 ) -> Calibration:
     """Batch calibration on a gripper-only recording.
 
@@ -97,11 +103,20 @@ def calibrate(
     ``"signals"``: the older way, zero-phase filtered signals and sign(qd) (the coefficients'
     std times the zero-phase filter's inflation).
 
+    ``effort_model`` (effort route): ``"urdf"`` as above; ``"calibrated"``: the robot alone
+    calibrated first (:func:`~torch_payload.usecases.online.calibrated.
+    fit_online_robot_model`: friction with its shape, rotor inertia, offsets, load friction,
+    the drive gains from the arm's weight), the rows against the efforts minus that model,
+    the friction unknowns its change; ``"auto"`` (default): ``calibrated`` for efforts
+    imported as currents times torque constants, ``urdf`` for torques (as ``identify``'s,
+    :func:`~torch_payload.usecases.effort_calibrated.resolve_effort_model`), and ``urdf``
+    with ``filtering="signals"``.
+
     The noise std are floored at :data:`MIN_WRENCH_NOISE_STD` / :data:`MIN_EFFORT_NOISE_STD`.
 
     Raises:
-        ValueError: a recording of another robot, or (effort route) a joint that never
-            moves in it.
+        ValueError: a recording of another robot, (effort route) a joint that never
+            moves in it, an unknown ``effort_model`` or ``calibrated`` with ``"signals"``.
     """
     from torch_payload.usecases.identify import (
         _robot_dynamics,
@@ -113,6 +128,7 @@ def calibrate(
     text = urdf_text(robot)
     check_robot(ds, text, "calibration")
     check_gripper_only(calibration=ds)
+    model_name = _effort_model(effort_model, ds, filtering) if effort else "urdf"
     no_wrench = lacks_signal(ds, "wrench")
     if no_wrench and not effort:
         raise ValueError("calibration: the recording has no wrench (imported without an F/T "
@@ -121,11 +137,12 @@ def calibrate(
         # joint currents only: the body behind the sensor frame is the URDF's (none on a
         # bare arm), known, with no covariance; nothing of the F/T route is calibrated
         return _effort_only_calibration(ds, text, base_frame, sensor_frame, cutoff_hz,
-                                        filtering)
+                                        filtering, model_name)
     ident = identify_payload(ds, robot=robot, base_frame=base_frame, sensor_frame=sensor_frame,
                              cutoff_hz=cutoff_hz)
     res = ident.result
     fr = fr_std = e_std = None
+    rm = None
     vc_best = 0.0
     if filtering == "signals":
         # the residual of the filtered-signals fit (model error of differentiating qd
@@ -151,8 +168,10 @@ def calibrate(
         _, w_var, _ = _weighted_fit(A, y, np.ones(y.shape))
         noise = np.sqrt(w_var).tolist()
         if effort:
+            rm = (None if model_name == "urdf"
+                  else _robot_model(ds, text, base_frame, sensor_frame))
             fr, fr_std, e_std, vc_best = _effort_friction(ds, text, base_frame, sensor_frame,
-                                                          sig_c)
+                                                          sig_c, rm)
     # floors: a noise-free simulation's residuals are model error alone (MIN_*_NOISE_STD)
     noise = [max(v, lo) for v, lo in zip(noise, MIN_WRENCH_NOISE_STD, strict=True)]
     if e_std is not None:
@@ -161,14 +180,44 @@ def calibrate(
                        wrench_noise_std=tuple(noise),
                        effort_noise_std=e_std, friction=fr, friction_std=fr_std,
                        phi_gripper_covariance=tuple(map(tuple, res.covariance[:10, :10].tolist())),
-                       cutoff_hz=cutoff_hz, filtering=filtering, coulomb_velocity=vc_best)
+                       cutoff_hz=cutoff_hz, filtering=filtering, coulomb_velocity=vc_best,
+                       robot_model=rm)
+
+
+def _effort_model(effort_model: str, ds: Dataset, filtering: str) -> str:
+    """:func:`calibrate`'s effort model, resolved (its doc)."""
+    from torch_payload.usecases.effort_calibrated import EFFORT_MODELS, resolve_effort_model
+
+    if effort_model != "auto" and effort_model not in EFFORT_MODELS:
+        raise ValueError(f"--effort-model: expected one of auto, {', '.join(EFFORT_MODELS)}, "
+                         f"got {effort_model!r}")
+    if filtering != "regressor":
+        if effort_model == "calibrated":
+            raise ValueError("--effort-model: the calibrated robot model is built for the "
+                             "default filtering ('regressor'), got --filtering "
+                             f"{filtering!r}")
+        return "urdf"
+    return resolve_effort_model(effort_model, ds)
+
+
+def _robot_model(ds: Dataset, text: str, base_frame: str, sensor_frame: str) -> Any:
+    """The calibrated robot model of the calibration recording, the payload's gains at
+    the constants' default uncertainty (:func:`~torch_payload.usecases.identify.
+    gain_std_default`)."""
+    from torch_payload.usecases.identify import gain_std_default
+    from torch_payload.usecases.online.calibrated import fit_online_robot_model
+
+    return fit_online_robot_model(ds, text, base_frame, sensor_frame, gain_std_default(ds))
 
 
 def _effort_friction(ds: Dataset, text: str, base_frame: str, sensor_frame: str,
-                     sig_c: OnlineSignals) -> tuple[tuple[float, ...], tuple[float, ...],
-                                                    tuple[float, ...], float]:
+                     sig_c: OnlineSignals, robot_model: Any = None
+                     ) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...], float]:
     """The effort route's friction prior from causally filtered rows: coefficients, their
-    std, the residual std per joint and the Coulomb smoothing (see :func:`calibrate`)."""
+    std, the residual std per joint and the Coulomb smoothing (see :func:`calibrate`);
+    with a ``robot_model`` (:class:`~torch_payload.usecases.online.calibrated.
+    OnlineRobotModel`) the rows are against the efforts minus that model, and the
+    coefficients are the friction's change from it."""
     from torch_payload.usecases.identify import COULOMB_VELOCITY_CANDIDATES, _robot_dynamics
 
     cutoff_hz = sig_c.pending_cutoff_hz
@@ -176,8 +225,13 @@ def _effort_friction(ds: Dataset, text: str, base_frame: str, sensor_frame: str,
     inflation = filter_variance_inflation(ds.metadata.sample_rate_hz, cutoff_hz)
     # the gripper-only recording: no payload columns; only the friction columns
     # depend on the Coulomb smoothing
-    _, y, moving = _effort_stream_rows(_fast_chain(text, base_frame, sensor_frame),
-                                       sig_c)
+    if robot_model is None:
+        _, y, moving = _effort_stream_rows(_fast_chain(text, base_frame, sensor_frame),
+                                           sig_c)
+    else:
+        from torch_payload.usecases.online.calibrated import calibrated_effort_rows
+
+        _, y, moving, _ = calibrated_effort_rows(robot_model, sig_c)
     # the samples that count: where the filtered rows come mostly from moving
     # samples (the mask through the same filter)
     counted = (sig_c.filter_rows(moving) > 0.5).astype(np.float64)
@@ -203,7 +257,8 @@ def _effort_friction(ds: Dataset, text: str, base_frame: str, sensor_frame: str,
 
 
 def _effort_only_calibration(ds: Dataset, text: str, base_frame: str, sensor_frame: str,
-                             cutoff_hz: float | None, filtering: str) -> Calibration:
+                             cutoff_hz: float | None, filtering: str, model_name: str
+                             ) -> Calibration:
     """:func:`calibrate` for a recording of joint efforts without a wrench."""
     from torch_payload.usecases.identify import _robot_dynamics
 
@@ -211,14 +266,16 @@ def _effort_only_calibration(ds: Dataset, text: str, base_frame: str, sensor_fra
         raise ValueError("calibration: a recording without a wrench is calibrated with the "
                          "default filtering ('regressor')")
     sig_c = causal_preprocess(ds, cutoff_hz=cutoff_hz, filtering=filtering)
-    fr, fr_std, e_std, vc = _effort_friction(ds, text, base_frame, sensor_frame, sig_c)
+    rm = None if model_name == "urdf" else _robot_model(ds, text, base_frame, sensor_frame)
+    fr, fr_std, e_std, vc = _effort_friction(ds, text, base_frame, sensor_frame, sig_c, rm)
     e_std = tuple(max(v, lo) for v, lo in zip(e_std, MIN_EFFORT_NOISE_STD, strict=True))
     dyn = _robot_dynamics(text, base_frame, sensor_frame)
     behind = dyn.phi_behind_sensor()
     return Calibration(phi_gripper=behind, wrench_noise_std=tuple(DEFAULT_WRENCH_NOISE_STD),
                        effort_noise_std=e_std, friction=fr, friction_std=fr_std,
                        phi_gripper_covariance=tuple((0.0,) * 10 for _ in range(10)),
-                       cutoff_hz=cutoff_hz, filtering=filtering, coulomb_velocity=vc)
+                       cutoff_hz=cutoff_hz, filtering=filtering, coulomb_velocity=vc,
+                       robot_model=rm)
 
 
 def _weighted_fit(A: _Array, y: _Array, counted: _Array) -> tuple[_Array, _Array, _Array]:

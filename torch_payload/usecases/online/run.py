@@ -44,6 +44,7 @@ from torch_payload.usecases.online._constants import (
     SWAP_KEY,
     _Array,
 )
+from torch_payload.usecases.online.calibrated import calibrated_effort_rows
 from torch_payload.usecases.online.calibration import (
     Calibration,
     _effort_stream_rows,
@@ -189,6 +190,9 @@ class OnlineRun:
             "timed": self.timed,
             "notes": list(self.notes),
         }
+        rm = None if self.calibration is None else self.calibration.robot_model
+        if self.source == "effort":
+            out["calibrated"] = ({"effort_model": "urdf"} if rm is None else rm.to_dict())
         if history:
             out["t"] = self.t.tolist()
             out["estimate"] = self.estimate.tolist()
@@ -292,6 +296,7 @@ def run_online(
     per_sample: bool = False,
     gain_std: float | None = None,
     skip_after_start_s: float = 0.0,
+    effort_model: str = "auto",
 ) -> OnlineRun:
     """Run the online estimator over one or more recordings, sample by sample.
 
@@ -341,6 +346,9 @@ def run_online(
             estimator would otherwise learn and the detector take for a change of the body.
             Default 0: this run's own row filter starts from zero, which keeps the equation
             exact from the first sample.
+        effort_model: effort route, with a calibration recording to calibrate here:
+            ``"auto"``, ``"urdf"`` or ``"calibrated"`` (:func:`calibrate`); a given
+            :class:`Calibration` carries its own (its ``robot_model``).
 
     Returns:
         :class:`OnlineRun`.
@@ -380,7 +388,8 @@ def run_online(
     elif calibration is not None:
         cal = calibrate(calibration, robot=robot, base_frame=base_frame,
                         sensor_frame=sensor_frame, cutoff_hz=cutoff_hz,
-                        effort=source == "effort", filtering=filtering)
+                        effort=source == "effort", filtering=filtering,
+                        effort_model=effort_model)
     else:
         cal = None
     gripper = phi_gripper if phi_gripper is not None else (None if cal is None
@@ -424,9 +433,21 @@ def run_online(
                                friction_std=[v * fr_scale for v in cal.friction_std],
                                friction_names=dyn.friction_names,
                                method=method, forgetting=lam, detector=det)
-        notes.append("effort route: the URDF's rigid-body model (gripper included) with the "
-                     "joints' friction as unknowns, their prior from the calibration; joints "
-                     f"slower than {EFFORT_MIN_SPEED:g} rad/s give no row")
+        rm = cal.robot_model
+        if rm is None:
+            notes.append("effort route: the URDF's rigid-body model (gripper included) with "
+                         "the joints' friction as unknowns, their prior from the calibration; "
+                         f"joints slower than {EFFORT_MIN_SPEED:g} rad/s give no row")
+        else:
+            gains = ", ".join(f"J{j} {float(rm.model.gain[j - 1]):.4f}"
+                              for j in rm.model.gain_joints)
+            notes.append(
+                "effort route through the robot model calibrated on the calibration "
+                "recording (friction with its shape, rotor inertia, offsets, load friction"
+                + (f", drive gains from the arm's own weight: {gains}" if gains else "")
+                + "): the efforts minus its prediction against the payload's torques through "
+                "those gains, with the change of the joints' friction as unknowns; joints "
+                f"slower than {EFFORT_MIN_SPEED:g} rad/s give no row")
     if cutoff_hz is not None:
         what = ("of the regression rows and the measurements alike (parallel filtering)"
                 if filtering == "regressor" else "of the signals")
@@ -451,7 +472,7 @@ def run_online(
             A, y = _wrench_stream_rows(fast, sig, phi_g)
         else:
             assert cal is not None  # checked above: the effort source needs one
-            Yp, y, moving = _effort_stream_rows(fast, sig)
+            Yp, y, moving = _effort_rows(fast, sig, cal)
             A = np.concatenate((Yp, _friction_rows(dyn, sig, moving, cal.coulomb_velocity)),
                                -1)
         # stream time: trajectories and recordings back to back, one sample apart
@@ -484,7 +505,8 @@ def run_online(
             est, fast, source=source, rate_hz=rate,
             cutoff_hz=sigs[0].pending_cutoff_hz, order=sigs[0].order,
             phi_gripper=None if phi_g is None or source != "wrench" else phi_g.tolist(),
-            coulomb_velocity=0.0 if cal is None else cal.coulomb_velocity)
+            coulomb_velocity=0.0 if cal is None else cal.coulomb_velocity,
+            robot_model=None if cal is None or source != "effort" else cal.robot_model)
         sig_all = {k: as_lists(np.concatenate([getattr(s, k) for s in sigs]))
                    for k in ("q", "qd", "qdd", source)}
     tid_all = np.concatenate([s.trajectory_id for s in sigs])
@@ -560,20 +582,31 @@ def run_online(
         from torch_payload.usecases.identify import gain_std_default
 
         gs = gain_std_default(datasets[0]) if gain_std is None else float(gain_std)
-        if gs > 0:
-            assert cal is not None and cal.friction_std is not None and ns is not None
+        assert cal is not None
+        rm = cal.robot_model
+        # per joint: the constants' std, or the weight's gain's where it scales the payload
+        gs_j = np.full(6, gs) if rm is None else np.where(
+            np.asarray(rm.payload_gain) != 1.0, np.asarray(rm.gain_std), gs)
+        if gs_j.any():
+            assert cal.friction_std is not None and ns is not None
             fr_std = [v * fr_scale for v in cal.friction_std]
             ns_e = ns
             sens = _gain_sensitivity(
-                fast, dyn, sigs, cal.coulomb_velocity,
+                fast, dyn, sigs, cal, gs_j,
                 lambda: effort_estimator(
                     noise_std=ns_e, friction_mean=[0.0] * len(fr_std), friction_std=fr_std,
                     friction_names=dyn.friction_names, method=method, forgetting=lam))
-            std = np.sqrt(std**2 + (gs * sens) ** 2)
-            notes.append(
-                f"drive gains taken as {100 * gs:g} % uncertain per joint (the efforts are "
-                "currents times torque constants): the std includes their effect on the "
-                "estimate; calibrate them with a batch identify --reference")
+            std = np.sqrt(std**2 + sens**2)
+            if rm is None:
+                notes.append(
+                    f"drive gains taken as {100 * gs:g} % uncertain per joint (the efforts "
+                    "are currents times torque constants): the std includes their effect on "
+                    "the estimate; calibrate them with a batch identify --reference")
+            else:
+                notes.append(
+                    "the payload's drive gains taken as uncertain as "
+                    + ", ".join(f"J{j + 1} {100 * float(v):.3g} %" for j, v in enumerate(gs_j))
+                    + ": the std includes their effect on the estimate")
     if (source == "wrench" and gripper is not None and cal is not None and phi_gripper is None
             and cal.phi_gripper_covariance is not None):
         var_g = np.diagonal(np.asarray(cal.phi_gripper_covariance, dtype=np.float64))
@@ -610,27 +643,42 @@ def _static_note(fast: Any, sigs: Sequence[OnlineSignals]) -> str | None:
     return None
 
 
+def _effort_rows(fast: Any, sig: OnlineSignals, cal: Calibration
+                 ) -> tuple[_Array, _Array, _Array]:
+    """The effort route's payload rows, measurements and moving mask: against the URDF's
+    torques, or through the calibration's robot model where it has one."""
+    if cal.robot_model is None:
+        return _effort_stream_rows(fast, sig)
+    Yp, y, moving, _ = calibrated_effort_rows(cal.robot_model, sig)
+    return Yp, y, moving
+
+
 def _gain_sensitivity(fast: Any, dyn: Any, sigs: Sequence[OnlineSignals],
-                      coulomb_velocity: float, make: Callable[[], RecursiveEstimator]
-                      ) -> _Array:
-    """``(N, p)``: the root-sum-square over joints of the estimate's response to a unit
-    relative error of each joint's drive gain. A gain error ``d_j`` adds ``d_j e_j`` (the
-    joint's effort, through the same mask and row filter) to the joint's measurement; the
-    recursion is linear in the measurements, so the response is the same recursion
-    (prior mean zero, no change detection) run on that column alone."""
+                      cal: Calibration, gain_std: _Array,
+                      make: Callable[[], RecursiveEstimator]) -> _Array:
+    """``(N, p)``: the root-sum-square over joints of the estimate's response to each
+    joint's drive gain's error of relative std ``gain_std`` ``(n,)``. A gain error ``d_j``
+    adds ``d_j e_j`` to the joint's measurement, ``e_j`` (through the same mask and row
+    filter) the joint's effort, or with the calibrated robot model (whose own gains are in
+    its error) what is left of it after the model: the payload's torque; the recursion is
+    linear in the measurements, so the response is the same recursion (prior mean zero, no
+    change detection) run on that column alone."""
     parts = []
     for sig in sigs:
-        Yp, _, moving = _effort_stream_rows(fast, sig)
-        parts.append((np.concatenate((Yp, _friction_rows(dyn, sig, moving, coulomb_velocity)),
-                                     -1), sig.filter_rows(sig.effort * moving)))
+        Yp, y, moving = _effort_rows(fast, sig, cal)
+        e = y if cal.robot_model is not None else sig.filter_rows(sig.effort * moving)
+        parts.append((np.concatenate(
+            (Yp, _friction_rows(dyn, sig, moving, cal.coulomb_velocity)), -1), e))
     A = np.ascontiguousarray(np.concatenate([a for a, _ in parts]))
     E = np.concatenate([e for _, e in parts])
     n, k, p = A.shape
     out = np.zeros((n, p))
     for j in range(k):
+        if gain_std[j] == 0:
+            continue
         est = make()
         y = np.zeros((n, k))
-        y[:, j] = E[:, j]
+        y[:, j] = E[:, j] * gain_std[j]
         for i in range(n):
             est.update(A[i], y[i])
             out[i] += est.estimate_numpy**2

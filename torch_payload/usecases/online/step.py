@@ -111,6 +111,13 @@ class OnlineStep:
         min_speed: a joint slower than this [rad/s] gives a zero row (effort route).
         native: run the kernel as machine code where a C compiler is available (the same
             numbers; :attr:`backend` says which ran); False: always the Python kernel.
+        robot_model: effort route through the calibrated robot model
+            (:class:`~torch_payload.usecases.online.calibrated.OnlineRobotModel`): the
+            measurement is the efforts minus its prediction (compiled,
+            :class:`~torch_payload.usecases.live.FastPrior`) and the payload's rows are
+            scaled by its gains and load friction
+            (:func:`~torch_payload.usecases.online.calibrated.calibrated_effort_rows`); None:
+            the URDF's torques.
 
     After a call, :attr:`Ay` ``(k, p + 1)`` is the sample the estimator took, ``[A | y]``,
     and :attr:`A`, :attr:`y` are views of it.
@@ -120,7 +127,7 @@ class OnlineStep:
                  rate_hz: float, cutoff_hz: float | None = DEFAULT_CUTOFF_HZ,
                  order: int = DEFAULT_ORDER, phi_gripper: Sequence[float] | None = None,
                  coulomb_velocity: float = 0.0, min_speed: float = EFFORT_MIN_SPEED,
-                 native: bool = True) -> None:
+                 native: bool = True, robot_model: Any = None) -> None:
         if source not in SOURCES:
             raise ValueError(f"source: expected one of {', '.join(SOURCES)}, got {source!r}")
         n = physics.n_joints
@@ -139,8 +146,12 @@ class OnlineStep:
             if (k, p) != (n, 10 + 2 * n):
                 raise ValueError(f"estimator: expected the effort route's {n} rows and "
                                  f"{10 + 2 * n} unknowns (phi, friction), got {k} and {p}")
-            kern = physics.compile(_effort_channels, n_extra=3 * n, key="online_effort",
-                                   drop_constants=True)
+            if robot_model is None:
+                kern = physics.compile(_effort_channels, n_extra=3 * n, key="online_effort",
+                                       drop_constants=True)
+            else:
+                kern = physics.compile(_scaled_effort_channels, n_extra=4 * n,
+                                       key="online_effort_scaled", drop_constants=True)
         if not coulomb_velocity >= 0:
             raise ValueError(f"coulomb_velocity: expected >= 0 rad/s, got {coulomb_velocity}")
         self._kernel = kern.scalar
@@ -184,6 +195,20 @@ class OnlineStep:
         self.y: _Array = self.Ay[:, p]  # and its measurement
         self._first = True
         self._zeroed = False
+        self._model: Any = None
+        if robot_model is not None:
+            from torch_payload.usecases.effort_calibrated import LOAD_FRICTION_MAX
+            from torch_payload.usecases.live import FastPrior
+
+            if source != "effort":
+                raise ValueError("robot_model: the calibrated robot model is the effort "
+                                 f"route's, got source {source!r}")
+            prior = robot_model.prior
+            self._model = FastPrior(prior)
+            mu = prior.load_friction.detach().tolist()
+            self._mu = [m if 0.0 <= m <= LOAD_FRICTION_MAX else 0.0 for m in mu]
+            self._gain = [float(g) for g in robot_model.payload_gain]
+            self._model_vc = prior.coulomb_velocity.detach().tolist()
 
     def start(self) -> None:
         """A new trajectory: the row filter from zero, and the next sample's row zero (its
@@ -218,6 +243,9 @@ class OnlineStep:
                     coul = [math.tanh(v / vc) for v in qd]
                 extra = [1.0 if (v if v >= 0.0 else -v) >= ms else 0.0 for v in qd]
                 extra += coul
+                if self._model is not None:
+                    measurement, scale = self._residual(q, qd, qdd, measurement)
+                    extra += scale
             if self._native is not None:
                 self._pack(self._in_buf, 0, *q, *qd, *qdd, *measurement, *extra)
                 self._native(self._in_addr, self._out_addr)
@@ -230,6 +258,21 @@ class OnlineStep:
         if not use:
             return False
         return self.estimator.update_augmented(self.Ay)
+
+
+    def _residual(self, q: Sequence[float], qd: Sequence[float], qdd: Sequence[float],
+                  effort: Sequence[float]) -> tuple[list[float], list[float]]:
+        """The efforts minus the robot model's, and each joint's payload-torque factor
+        ``g + mu t(qd) sign(tau_rb)`` (``calibrated.payload_scale``)."""
+        pred, tau = self._model.efforts(np.asarray([q]), np.asarray([qd]), np.asarray([qdd]))
+        resid = [float(e - p) for e, p in zip(effort, pred[0].tolist(), strict=True)]
+        scale = []
+        for g, mu, v, vc, tr in zip(self._gain, self._mu, qd, self._model_vc,
+                                    tau[0].tolist(), strict=True):
+            t = math.tanh(v / vc) if vc > 0 else (1.0 if v > 0 else -1.0 if v < 0 else 0.0)
+            s = 1.0 if tr > 0 else -1.0 if tr < 0 else 0.0
+            scale.append(g + mu * t * s)
+        return resid, scale
 
 
 def _wrench_channels(t: ChainTerms, x: Sequence[Any], phi: Sequence[float] | None
@@ -260,6 +303,25 @@ def _effort_channels(t: ChainTerms, x: Sequence[Any]) -> list[Any]:
         for c in range(2 * n):
             out.append(t.qd[j] * m if c == 2 * j else coul[j] * m if c == 2 * j + 1 else 0.0)
         out.append((effort[j] - t.tau[j]) * m)
+    return out
+
+
+def _scaled_effort_channels(t: ChainTerms, x: Sequence[Any]) -> list[Any]:
+    """The sample ``[A | y]`` (n, 11 + 2 n) of the calibrated robot model's route:
+    ``[Yp * scale * moving | F * moving]`` and ``residual * moving``
+    (``calibrated.calibrated_effort_rows``, ``calibration._friction_rows``), with ``x`` =
+    the efforts minus the model's, the 0/1 moving mask, the Coulomb shape and the payload
+    torques' factor, (n,) each."""
+    n = len(t.q)
+    resid, moving, coul, scale = x[:n], x[n:2 * n], x[2 * n:3 * n], x[3 * n:]
+    out: list[Any] = []
+    for j in range(n):
+        m = moving[j]
+        ms = scale[j] * m
+        out.extend(t.Yp[j][c] * ms for c in range(10))
+        for c in range(2 * n):
+            out.append(t.qd[j] * m if c == 2 * j else coul[j] * m if c == 2 * j + 1 else 0.0)
+        out.append(resid[j] * m)
     return out
 
 

@@ -563,9 +563,12 @@ class RigidBodyPrior(ChainDynamics):
         y_rms = ycols.square().mean(0).sqrt()
         # the gain only where the rigid-body torque is much of the joint's effort (elsewhere
         # it trades off against the rotor inertia and friction: GAIN_MIN_SHARE)
+        # the links' rigid-body torque: without their corrections the same in every fit
+        tau_urdf = self.chain_torques(chain)
+        tau_links = tau_urdf if L is None else None
         gain_mask = torch.zeros(n, dtype=torch.float64)
         if "gain" in terms:
-            tau0 = self.chain_torques(chain)[:, joints]
+            tau0 = tau_urdf[:, joints]
             share = tau0.square().mean(0).sqrt() / y_rms
             varies = tau0.std(0) / ycols.std(0).clamp_min(1e-12)
             gain_mask[[j for i, j in enumerate(joints) if float(share[i]) >= GAIN_MIN_SHARE
@@ -579,7 +582,7 @@ class RigidBodyPrior(ChainDynamics):
             self.phi_links.copy_(phi0)
             passes = 2 if L is not None and "load_friction" in terms else 1
             for _ in range(passes):  # the load friction's |tau_rb| with the corrected links
-                tau_rb = self.chain_torques(chain)
+                tau_rb = self.chain_torques(chain) if tau_links is None else tau_links
                 cols = {"friction": shape, "damping": qd, "rotor_inertia": qdd,
                         "effort_offset": torch.ones_like(qd),
                         "load_friction": tau_rb.abs() * shape}
@@ -604,7 +607,8 @@ class RigidBodyPrior(ChainDynamics):
                     A = torch.cat((A, L[..., keep]), -1)
                 sol, rms = _weighted_lstsq(A, r, _friction_prior(
                     A.shape[-1], k, names, len(extra), self.friction[joints],
-                    self.damping[joints], y_rms))
+                    self.damping[joints], y_rms),
+                    joint_of=None if L is not None else torch.arange(A.shape[-1]) % k)
                 if L is not None:
                     assert keep is not None
                     delta = torch.zeros(10 * n, dtype=torch.float64)
@@ -765,7 +769,8 @@ def _identifiable(A: torch.Tensor, L: torch.Tensor, tol: float) -> list[int]:
 
 
 def _weighted_lstsq(A: torch.Tensor, r: torch.Tensor,
-                    prior: tuple[torch.Tensor, torch.Tensor] | None = None
+                    prior: tuple[torch.Tensor, torch.Tensor] | None = None, *,
+                    joint_of: torch.Tensor | None = None
                     ) -> tuple[torch.Tensor, torch.Tensor]:
     """Least squares of ``r: (N, k)`` on ``A: (N, k, p)``, each joint's rows weighted by its
     residual's rms (two passes: the joints' efforts differ by 100x on a UR); columns scaled
@@ -783,28 +788,54 @@ def _weighted_lstsq(A: torch.Tensor, r: torch.Tensor,
     :math:`(x_c - m_c) / s_c` each beside the weighted rows (whose squares sum to about
     N k): a weak ridge that only bites where the rows cannot tell columns apart (a joint
     that hardly moves has every ``tanh(qd / v)`` in its linear range, collinear with qd:
-    without it a perturbed unit's wrist came out with cancelling coefficients of 1e7)."""
-    w = torch.ones(r.shape[1], dtype=r.dtype)
+    without it a perturbed unit's wrist came out with cancelling coefficients of 1e7).
+
+    ``joint_of``: ``(p,)`` the joint (row) each column acts on, for a block-diagonal design
+    (every column non-zero in one joint's rows only, :func:`_joint_blocks`): each joint is
+    then solved on its own, the same least squares (its rows, its columns, its prior rows)
+    at a 36th of the work on a UR's six joints (the SVD's cut-off relative to each joint's
+    own block)."""
     norms = A.reshape(-1, A.shape[-1]).norm(dim=0)
     live = norms > ZERO_COLUMN_RTOL * norms.max().clamp_min(1e-300)
     sol = torch.full((A.shape[-1],), float("nan"), dtype=A.dtype)
-    Al = A[..., live]
+    if joint_of is None:
+        sol[live], rms = _two_pass_lstsq(A[..., live], r, prior, live)
+        return sol, rms
+    rms = torch.zeros(r.shape[1], dtype=r.dtype)
+    for i in range(r.shape[1]):
+        cols = live & (joint_of == i)
+        if not bool(cols.any()):
+            rms[i] = r[:, i].square().mean().sqrt()
+            continue
+        part, rms[i:i + 1] = _two_pass_lstsq(A[:, i:i + 1][..., cols], r[:, i:i + 1], prior,
+                                             cols)
+        sol[cols] = part
+    return sol, rms
+
+
+def _two_pass_lstsq(Al: torch.Tensor, r: torch.Tensor,
+                    prior: tuple[torch.Tensor, torch.Tensor] | None, live: torch.Tensor
+                    ) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`_weighted_lstsq` on the live columns ``Al: (N, k, p_live)`` (``live`` picks
+    them out of the prior's): the solution ``(p_live,)`` and each row kind's rms ``(k,)``."""
+    w = torch.ones(r.shape[1], dtype=r.dtype)
     rows_p: torch.Tensor | None = None
     if prior is not None:
         mean, std = prior[0][live], prior[1][live]
         pen = torch.isfinite(std)
-        rows_p = torch.zeros(int(pen.sum()), int(live.sum()), dtype=A.dtype)
+        rows_p = torch.zeros(int(pen.sum()), int(live.sum()), dtype=Al.dtype)
         rows_p[torch.arange(len(rows_p)), torch.nonzero(pen)[:, 0]] = 1.0 / std[pen]
         target_p = (mean[pen] / std[pen]).reshape(-1, 1)
+    sol = torch.zeros(Al.shape[-1], dtype=Al.dtype)
     for _ in range(2):
         Aw = (Al * w[None, :, None]).reshape(-1, Al.shape[-1])
         rw = (r * w).reshape(-1, 1)
         if rows_p is not None:
             Aw, rw = torch.cat((Aw, rows_p)), torch.cat((rw, target_p))
         scale = Aw.norm(dim=0).clamp_min(1e-300)
-        sol[live] = torch.linalg.lstsq(Aw / scale, rw, rcond=1e-10,
-                                       driver="gelsd").solution[:, 0] / scale
-        res = r - Al @ sol[live]
+        sol = torch.linalg.lstsq(Aw / scale, rw, rcond=1e-10,
+                                 driver="gelsd").solution[:, 0] / scale
+        res = r - Al @ sol
         rms = res.square().mean(0).sqrt()
         w = 1.0 / rms.clamp_min(1e-12)
     return sol, rms

@@ -33,6 +33,10 @@ What happens per sample (:func:`run_online`):
    (with the calibration's Coulomb smoothing), against the efforts minus the URDF model's
    torques, with the friction's prior from the calibration; the physics in one recursive
    Newton–Euler pass (:class:`~torch_payload.kinematics.ChainDynamics`, ~0.6 ms a sample).
+   For efforts imported as currents times torque constants (``effort_model="auto"``) the
+   effort route subtracts the robot model calibrated on the calibration recording instead
+   (:mod:`~torch_payload.usecases.online.calibrated`: its drive gains, from the arm's own
+   weight, scale the payload's torques; the friction unknowns are its change).
 3. One :meth:`~torch_payload.rigid_body.recursive.RecursiveEstimator.update` (RLS or RTLS,
    stabilised forgetting, CUSUM change detection with a covariance boost).
 

@@ -92,6 +92,10 @@ def main() -> None:
                             data, calibration=cal, source=source.split("+")[0], method=method,
                             calibrate_links="+links" in source,
                             filtering="signals" if source.endswith("+signals") else "regressor",
+                            # the URDF route's variants (the calibrated model, the default
+                            # for the perturbed unit's currents, has none of them:
+                            # perturbed_reference.py measures it on the same kind of unit)
+                            effort_model="urdf",
                             allow_uncertain_gains=True)  # the estimate, also where refused
                         err = ident.errors()
                         assert err is not None and ident.truth is not None

@@ -444,6 +444,8 @@ def test_the_calibrated_model_takes_a_references_gains(unit: dict[str, Path]) ->
 @pytest.mark.parametrize(("extra", "match"), [
     (["--source", "wrench"], "--effort-model: 'calibrated' is a model of the joint efforts"),
     (["--source", "effort", "--method", "tls"], "--method: the calibrated effort model"),
+    (["--source", "effort", "--filtering", "signals"],
+     "--filtering: the calibrated effort model filters its rows in parallel"),
 ])
 def test_the_calibrated_model_refuses_what_it_cannot_do_in_one_line(
         rec: dict[str, Path], capsys: pytest.CaptureFixture[str], extra: list[str],
@@ -455,6 +457,17 @@ def test_the_calibrated_model_refuses_what_it_cannot_do_in_one_line(
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and match in err[0], err
+
+
+def test_auto_takes_the_urdf_model_where_only_it_applies(unit: dict[str, Path]) -> None:
+    """The perturbed unit's currents resolve to the calibrated model, but not with a method
+    or a filtering that only the URDF route has."""
+    from torch_payload.usecases.effort_calibrated import resolve_effort_model
+
+    ds = read_dataset(unit["pay"])
+    assert resolve_effort_model("auto", ds) == "calibrated"
+    assert resolve_effort_model("auto", ds, "tls") == "urdf"
+    assert resolve_effort_model("auto", ds, filtering="signals") == "urdf"
 
 
 def test_the_calibrated_model_needs_a_calibration_it_can_halve(

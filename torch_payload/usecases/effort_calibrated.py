@@ -159,7 +159,8 @@ class RobotModel:
         return mean, self.held_out_rms.square().expand_as(mean).clone()
 
 
-def resolve_effort_model(effort_model: str, ds: Dataset, method: str = "ols") -> str:
+def resolve_effort_model(effort_model: str, ds: Dataset, method: str = "ols",
+                         filtering: str = "regressor") -> str:
     """``identify --effort-model auto``'s choice: ``calibrated`` for efforts imported as
     currents times torque constants (a real robot's: the drive gains are not known, and
     the arm's own weight calibrates them; on the real UR10e's pair this route is within
@@ -168,12 +169,14 @@ def resolve_effort_model(effort_model: str, ds: Dataset, method: str = "ols") ->
     simulation's, RTDE's torque: the gains are 1, and the joint solve over both recordings
     is the more accurate there: the nominal UR5's 1.2 kg box on 10 s excitations within
     0.4 % against 2.9 %, one-off 2026-12-18), and ``urdf`` for a ``method`` other than
-    ols. An explicit choice is kept."""
+    ols or a ``filtering`` other than parallel (``regressor``), which only that route has.
+    An explicit choice is kept."""
     if effort_model != "auto":
         return effort_model
     from torch_payload.usecases.identify import gain_std_default
 
-    return "calibrated" if gain_std_default(ds) > 0 and method == "ols" else "urdf"
+    return ("calibrated" if gain_std_default(ds) > 0 and method == "ols"
+            and filtering == "regressor" else "urdf")
 
 
 def _xy(frame: Any, fs: Any) -> tuple[torch.Tensor, torch.Tensor]:

@@ -363,9 +363,12 @@ def identify_payload(
         cutoff_hz: preprocessing low-pass cut-off; ``None`` for no filtering.
         filtering: ``"regressor"`` (parallel filtering, default) or ``"signals"`` (see the
             module docstring).
-        calibrate_links: effort source: also identify corrections to the links' inertial
-            parameters (their identifiable combinations) from both recordings; a real unit
-            is not its URDF. ``False``: friction only.
+        calibrate_links: effort source, ``effort_model="urdf"``: also identify corrections
+            to the links' inertial parameters (their identifiable combinations) from both
+            recordings; a real unit is not its URDF. ``False``: friction only. (The
+            calibrated model fits no link corrections: on the real UR10e they changed its
+            held-out error by at most 0.1 N m, :data:`~torch_payload.models.prior.
+            DEFAULT_CALIBRATION_TERMS`.)
         reference: effort source: a recording holding a payload of known mass
             ``reference_mass`` [kg] (any day, any motion; its centre of mass and inertia
             need not be known) that calibrates the drive gains (torque constants) of the
@@ -417,10 +420,14 @@ def identify_payload(
         raise ValueError(f"--effort-model: {effort_model!r} is a model of the joint efforts; "
                          "use it with --source effort")
     if source == "effort":
-        effort_model = resolve_effort_model(effort_model, ds, method)
+        effort_model = resolve_effort_model(effort_model, ds, method, filtering)
     if effort_model == "calibrated" and method != "ols":
         raise ValueError(f"--method: the calibrated effort model isolates the payload by "
                          f"least squares (ols), got {method!r}")
+    if effort_model == "calibrated" and filtering != "regressor":
+        raise ValueError(f"--filtering: the calibrated effort model filters its rows in "
+                         f"parallel (regressor), got {filtering!r}; use --effort-model urdf "
+                         "for filtered signals")
     if source == "effort" and cal is None:
         raise ValueError("--calibration: the effort source needs a gripper-only recording to "
                          "calibrate the robot's friction; pass --calibration FILE.parquet")

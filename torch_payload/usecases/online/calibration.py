@@ -191,13 +191,10 @@ def _effort_model(effort_model: str, ds: Dataset, filtering: str) -> str:
     if effort_model != "auto" and effort_model not in EFFORT_MODELS:
         raise ValueError(f"--effort-model: expected one of auto, {', '.join(EFFORT_MODELS)}, "
                          f"got {effort_model!r}")
-    if filtering != "regressor":
-        if effort_model == "calibrated":
-            raise ValueError("--effort-model: the calibrated robot model is built for the "
-                             "default filtering ('regressor'), got --filtering "
-                             f"{filtering!r}")
-        return "urdf"
-    return resolve_effort_model(effort_model, ds)
+    if filtering != "regressor" and effort_model == "calibrated":
+        raise ValueError("--effort-model: the calibrated robot model is built for the "
+                         f"default filtering ('regressor'), got --filtering {filtering!r}")
+    return resolve_effort_model(effort_model, ds, filtering=filtering)
 
 
 def _robot_model(ds: Dataset, text: str, base_frame: str, sensor_frame: str) -> Any:

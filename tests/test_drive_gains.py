@@ -476,9 +476,14 @@ def test_the_calibrated_model_needs_a_calibration_it_can_halve(
     short = tmp_path / "short.parquet"
     write_dataset(ds.frame.iloc[:300].reset_index(drop=True), ds.metadata, short)
     with pytest.raises(ValueError, match=r"^--calibration: expected a robot-alone recording "
-                       r"of at least 400 samples .* found 300"):
+                       r"of at least 400 samples .* found 300; .*--effort-model urdf"):
         identify_payload(rec["pay"], calibration=short, source="effort",
                          effort_model="calibrated")
+    # the online route says the same
+    from torch_payload.usecases.online import calibrate
+
+    with pytest.raises(ValueError, match=r"^--calibration: expected a robot-alone recording"):
+        calibrate(short, effort_model="calibrated")
 
 
 def test_the_calibrated_model_answers_where_the_weight_calibrates_the_mass(

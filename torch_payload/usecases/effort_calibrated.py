@@ -214,7 +214,7 @@ def fit_robot_model(cal: Dataset, urdf: str, base_frame: str, sensor_frame: str,
     if min(n_a, n_b) < 200:
         raise ValueError(f"--calibration: expected a robot-alone recording of at least 400 "
                          f"samples (halved to judge the model on rows it was not fitted to), "
-                         f"found {len(frame)}")
+                         f"found {len(frame)}; record longer, or use --effort-model urdf")
     x, y = _xy(frame, fs)
     if cutoff_hz is not None:
         x = _smoothed_inputs(x, frame, fs, cal.metadata.sample_rate_hz, cutoff_hz)

@@ -101,14 +101,14 @@ def payload_scale(prior: Any, gain: _Array, qd: _Array, tau_rb: _Array) -> _Arra
 
 
 def calibrated_effort_rows(rm: OnlineRobotModel, sig: OnlineSignals
-                           ) -> tuple[_Array, _Array, _Array, _Array]:
+                           ) -> tuple[_Array, _Array, _Array]:
     """The online effort route's payload rows ``(N, 6, 10)`` and measurements ``(N, 6)``
     through the calibrated robot model (module doc), each joint's row zero while it is
     slower than :data:`EFFORT_MIN_SPEED`, both through the pending row filter.
 
     Returns:
-        payload rows, measurements, the ``(N, 6)`` 0/1 mask of the samples that counted,
-        and the unfiltered residual ``effort - model`` ``(N, 6)``.
+        payload rows, measurements, and the ``(N, 6)`` 0/1 mask of the samples that
+        counted.
     """
     prior = rm.prior
     x = _inputs(prior, sig)
@@ -123,4 +123,4 @@ def calibrated_effort_rows(rm: OnlineRobotModel, sig: OnlineSignals
     resid = sig.effort - pred
     Yp = Y * (scale * moving)[..., None]
     return (np.ascontiguousarray(sig.filter_rows(Yp)),
-            np.ascontiguousarray(sig.filter_rows(resid * moving)), moving, resid)
+            np.ascontiguousarray(sig.filter_rows(resid * moving)), moving)

@@ -228,7 +228,7 @@ def _effort_friction(ds: Dataset, text: str, base_frame: str, sensor_frame: str,
     else:
         from torch_payload.usecases.online.calibrated import calibrated_effort_rows
 
-        _, y, moving, _ = calibrated_effort_rows(robot_model, sig_c)
+        _, y, moving = calibrated_effort_rows(robot_model, sig_c)
     # the samples that count: where the filtered rows come mostly from moving
     # samples (the mask through the same filter)
     counted = (sig_c.filter_rows(moving) > 0.5).astype(np.float64)

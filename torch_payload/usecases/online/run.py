@@ -333,8 +333,10 @@ def run_online(
         gain_std: effort route: the relative uncertainty of each joint's drive gain
             (torque constant), as ``identify``'s ``--gain-std``; default from how the efforts
             were recorded (10 % for currents times given constants, 5 % for the
-            controller's own, 0 for torques). Its effect on the estimate (the same
-            recursion run on each joint's effort alone, its sensitivity) is added to the
+            controller's own, 0 for torques); with the calibrated robot model, the joints
+            whose payload torque its weight's gain scales keep that gain's std. Its effect
+            on the estimate (the same recursion run on each joint's effort alone, or on
+            its payload torque with the calibrated model: its sensitivity) is added to the
             std, as the batch route adds it.
         skip_after_start_s: the samples within this long after each trajectory's start
             are not used: the estimate, its std and the change detector pass over them
@@ -649,8 +651,7 @@ def _effort_rows(fast: Any, sig: OnlineSignals, cal: Calibration
     torques, or through the calibration's robot model where it has one."""
     if cal.robot_model is None:
         return _effort_stream_rows(fast, sig)
-    Yp, y, moving, _ = calibrated_effort_rows(cal.robot_model, sig)
-    return Yp, y, moving
+    return calibrated_effort_rows(cal.robot_model, sig)
 
 
 def _gain_sensitivity(fast: Any, dyn: Any, sigs: Sequence[OnlineSignals],

@@ -281,6 +281,13 @@ def payload_gains(model: RobotModel, gain_std: torch.Tensor, by_reference: set[i
     return gain, gstd
 
 
+def physical_load_friction(mu: torch.Tensor) -> torch.Tensor:
+    """The load-dependent friction's ``mu`` ``(6,)`` that scales a payload's torques: only a
+    physical one, ``0 <= mu <= LOAD_FRICTION_MAX`` (else 0)."""
+    mu = mu.detach().to(torch.float64)
+    return torch.where((mu >= 0) & (mu <= LOAD_FRICTION_MAX), mu, torch.zeros_like(mu))
+
+
 class _PayloadTorque:
     """The payload's joint torques as the model records them (module doc, step 3): the
     chain's payload regressor times ``gain + load friction`` per row and joint."""
@@ -292,10 +299,8 @@ class _PayloadTorque:
         self.gain = gain
         self.load_friction = load_friction
         self.friction_joints = friction_joints  # 0-based joints with a column d mu_j
-        # the payload's mu_j: the prior's, or a reference pair's where given; only a
-        # physical one (0 <= mu <= LOAD_FRICTION_MAX)
-        mu = prior.load_friction.clone() if mu is None else mu
-        self.mu = torch.where((mu >= 0) & (mu <= LOAD_FRICTION_MAX), mu, torch.zeros_like(mu))
+        # the payload's mu_j: the prior's, or a reference pair's where given
+        self.mu = physical_load_friction(prior.load_friction if mu is None else mu)
         self.phi: torch.Tensor | None = None  # the estimate of the pass before
 
     def payload_regressor(self, q: torch.Tensor, qd: torch.Tensor, qdd: torch.Tensor

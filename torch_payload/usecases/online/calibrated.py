@@ -91,10 +91,9 @@ def payload_scale(prior: Any, gain: _Array, qd: _Array, tau_rb: _Array) -> _Arra
     friction's share at the robot alone's torque, ``g + mu t(qd) sign(tau_rb)`` (``mu``
     only where physical, as the batch route takes it)."""
     from torch_payload.kinematics.dynamics import coulomb_term
-    from torch_payload.usecases.effort_calibrated import LOAD_FRICTION_MAX
+    from torch_payload.usecases.effort_calibrated import physical_load_friction
 
-    mu = prior.load_friction.detach().numpy()
-    mu = np.where((mu >= 0) & (mu <= LOAD_FRICTION_MAX), mu, 0.0)
+    mu = physical_load_friction(prior.load_friction).numpy()
     t = coulomb_term(torch.from_numpy(np.asarray(qd, dtype=np.float64)),
                      prior.coulomb_velocity).numpy()
     return np.asarray(gain) + mu * t * np.sign(tau_rb)

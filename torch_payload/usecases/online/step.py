@@ -197,7 +197,7 @@ class OnlineStep:
         self._zeroed = False
         self._model: Any = None
         if robot_model is not None:
-            from torch_payload.usecases.effort_calibrated import LOAD_FRICTION_MAX
+            from torch_payload.usecases.effort_calibrated import physical_load_friction
             from torch_payload.usecases.live import FastPrior
 
             if source != "effort":
@@ -205,8 +205,7 @@ class OnlineStep:
                                  f"route's, got source {source!r}")
             prior = robot_model.prior
             self._model = FastPrior(prior)
-            mu = prior.load_friction.detach().tolist()
-            self._mu = [m if 0.0 <= m <= LOAD_FRICTION_MAX else 0.0 for m in mu]
+            self._mu = physical_load_friction(prior.load_friction).tolist()
             self._gain = [float(g) for g in robot_model.payload_gain]
             self._model_vc = prior.coulomb_velocity.detach().tolist()
 
@@ -259,7 +258,6 @@ class OnlineStep:
             return False
         return self.estimator.update_augmented(self.Ay)
 
-
     def _residual(self, q: Sequence[float], qd: Sequence[float], qdd: Sequence[float],
                   effort: Sequence[float]) -> tuple[list[float], list[float]]:
         """The efforts minus the robot model's, and each joint's payload-torque factor
@@ -296,14 +294,7 @@ def _effort_channels(t: ChainTerms, x: Sequence[Any]) -> list[Any]:
     with ``x`` = the efforts, the 0/1 moving mask and the Coulomb shape, (n,) each."""
     n = len(t.q)
     effort, moving, coul = x[:n], x[n:2 * n], x[2 * n:]
-    out: list[Any] = []
-    for j in range(n):
-        m = moving[j]
-        out.extend(t.Yp[j][c] * m for c in range(10))
-        for c in range(2 * n):
-            out.append(t.qd[j] * m if c == 2 * j else coul[j] * m if c == 2 * j + 1 else 0.0)
-        out.append((effort[j] - t.tau[j]) * m)
-    return out
+    return _joint_rows(t, [effort[j] - t.tau[j] for j in range(n)], moving, coul, None)
 
 
 def _scaled_effort_channels(t: ChainTerms, x: Sequence[Any]) -> list[Any]:
@@ -314,14 +305,22 @@ def _scaled_effort_channels(t: ChainTerms, x: Sequence[Any]) -> list[Any]:
     torques' factor, (n,) each."""
     n = len(t.q)
     resid, moving, coul, scale = x[:n], x[n:2 * n], x[2 * n:3 * n], x[3 * n:]
+    return _joint_rows(t, resid, moving, coul, scale)
+
+
+def _joint_rows(t: ChainTerms, y: Sequence[Any], moving: Sequence[Any], coul: Sequence[Any],
+                scale: Sequence[Any] | None) -> list[Any]:
+    """Per joint: the payload's row (times ``scale`` where given), the friction columns,
+    the measurement ``y``, all times the joint's moving mask."""
+    n = len(t.q)
     out: list[Any] = []
     for j in range(n):
         m = moving[j]
-        ms = scale[j] * m
+        ms = m if scale is None else scale[j] * m
         out.extend(t.Yp[j][c] * ms for c in range(10))
         for c in range(2 * n):
             out.append(t.qd[j] * m if c == 2 * j else coul[j] * m if c == 2 * j + 1 else 0.0)
-        out.append(resid[j] * m)
+        out.append(y[j] * m)
     return out
 
 

@@ -517,7 +517,7 @@ def isolate_payload(
     cov_model = torch.zeros(p, p, dtype=torch.float64)
     model_std = torch.zeros(6, dtype=torch.float64)
     chunk = max(1, 2**22 // N)
-    tri = torch.from_numpy(1.0 - np.abs(np.arange(-lags, lags + 1)) / (lags + 1))
+    tri = 1.0 - np.abs(np.arange(-lags, lags + 1)) / (lags + 1)
     for j in range(6):
         Bt = torch.zeros(N, p, dtype=torch.float64)
         Bt[kept] = (Hi @ (Aw3[:, j, :] * w[j]).T).T
@@ -541,7 +541,7 @@ def isolate_payload(
             for sg in segs:
                 part = cs[sg]
                 conv = torch.stack([torch.from_numpy(np.convolve(
-                    part[:, a].numpy(), tri.numpy(), mode="same")) for a in range(p)], 1)
+                    part[:, a].numpy(), tri, mode="same")) for a in range(p)], 1)
                 cov_model = cov_model + part.T @ conv
         model_std[j] = target[kept].mean().sqrt()
     cov_model = 0.5 * (cov_model + cov_model.T)

@@ -168,8 +168,7 @@ def calibrate(
         _, w_var, _ = _weighted_fit(A, y, np.ones(y.shape))
         noise = np.sqrt(w_var).tolist()
         if effort:
-            rm = (None if model_name == "urdf"
-                  else _robot_model(ds, text, base_frame, sensor_frame))
+            rm = _robot_model(model_name, ds, text, base_frame, sensor_frame)
             fr, fr_std, e_std, vc_best = _effort_friction(ds, text, base_frame, sensor_frame,
                                                           sig_c, rm)
     # floors: a noise-free simulation's residuals are model error alone (MIN_*_NOISE_STD)
@@ -197,10 +196,13 @@ def _effort_model(effort_model: str, ds: Dataset, filtering: str) -> str:
     return resolve_effort_model(effort_model, ds, filtering=filtering)
 
 
-def _robot_model(ds: Dataset, text: str, base_frame: str, sensor_frame: str) -> Any:
-    """The calibrated robot model of the calibration recording, the payload's gains at
-    the constants' default uncertainty (:func:`~torch_payload.usecases.identify.
-    gain_std_default`)."""
+def _robot_model(model_name: str, ds: Dataset, text: str, base_frame: str,
+                 sensor_frame: str) -> Any:
+    """For the ``calibrated`` effort model, the calibrated robot model of the calibration
+    recording, the payload's gains at the constants' default uncertainty
+    (:func:`~torch_payload.usecases.identify.gain_std_default`); None for ``urdf``."""
+    if model_name == "urdf":
+        return None
     from torch_payload.usecases.identify import gain_std_default
     from torch_payload.usecases.online.calibrated import fit_online_robot_model
 
@@ -263,7 +265,7 @@ def _effort_only_calibration(ds: Dataset, text: str, base_frame: str, sensor_fra
         raise ValueError("calibration: a recording without a wrench is calibrated with the "
                          "default filtering ('regressor')")
     sig_c = causal_preprocess(ds, cutoff_hz=cutoff_hz, filtering=filtering)
-    rm = None if model_name == "urdf" else _robot_model(ds, text, base_frame, sensor_frame)
+    rm = _robot_model(model_name, ds, text, base_frame, sensor_frame)
     fr, fr_std, e_std, vc = _effort_friction(ds, text, base_frame, sensor_frame, sig_c, rm)
     e_std = tuple(max(v, lo) for v, lo in zip(e_std, MIN_EFFORT_NOISE_STD, strict=True))
     dyn = _robot_dynamics(text, base_frame, sensor_frame)

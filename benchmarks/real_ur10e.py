@@ -13,6 +13,10 @@ bare ``urdf/ur10e.urdf`` from ``base`` to ``tool0``) into a temporary folder, an
   reference with its known mass, the other half is identified (both ways round). The only
   loaded recording of these files is the pair's, so this reference shares the day and the
   motion's kind with the data; the hidden recordings of other days are the real test;
+- the calibration from another day and motion: the pair's loaded run (whole, and each
+  half with the other as reference) identified with each payload-free run as its
+  calibration instead of its unloaded twin, the closest these files come to a recording
+  of another day;
 - the honesty of the std on payload-free recordings: each unloaded excitation run
   identified against the next one as calibration must give a mass of 0 within its std;
 - the time of each ``identify``;
@@ -228,6 +232,9 @@ def _shipped() -> dict[str, Any]:
                 add(f"{name}, controller's constants, no reference", MASS_KG, datc, calc)
             for a, b in itertools.pairwise(runs):
                 add(f"payload-free, controller's: {b.stem[3:]} vs {a.stem[3:]}", 0.0, b, a)
+        # the calibration from another day and motion (each payload-free run in turn), as a
+        # recording of another day would be identified; the calibrated model (the default)
+        cross = _cross_day(runs, tmp, load, load_c, la, lb, ua, ub)
         # identify-online --source effort on the pair, both models, both constants
         online = [_online(dat, cal, model, label)
                   for label, (dat, cal) in (("authors' constants", (load, unload)),
@@ -255,7 +262,7 @@ def _shipped() -> dict[str, Any]:
         r["error_pct"] = (100 * (r["mass_kg"] - r["truth_kg"]) / r["truth_kg"]
                           if r["truth_kg"] else None)
         r["z"] = (r["mass_kg"] - r["truth_kg"]) / r["mass_std"]
-    result = {"import_s": import_s, "rows": rows, "online": online,
+    result = {"import_s": import_s, "rows": rows, "online": online, "cross_day": cross,
               "identify_50s_one_thread_s": times,
               "identify_50s_one_thread_cpu_s": cpu, "identify_50s_fresh_process": fresh,
               "torque_constants": AUTHORS_GAINS}
@@ -315,6 +322,7 @@ def _shipped() -> dict[str, Any]:
                   f"of the process median {cpu[m][1]:.2f} s, worst {cpu[m][2]:.2f} s; "
                   f"the first call of a fresh process {fresh[m]['wall_s']:.2f} s wall, "
                   f"{fresh[m]['cpu_s']:.2f} s CPU (target 2 s)."]
+    lines += _cross_day_lines(cross)
     lines += ["", "`identify-online --source effort` over the pair (the recursive estimator "
               "sample by sample, causal filtering; its final estimate):", "",
               "| constants | model | final mass kg | std kg | error | z | step us (median) |",
@@ -330,6 +338,71 @@ def _shipped() -> dict[str, Any]:
     print("\n".join(lines))
     print(json.dumps({"worst_abs_z": worst}))
     return result
+
+
+#: The cases of :func:`_cross_day`: (label, data, reference half, its unloaded twin, the
+#: constants), the data and reference keys of its ``halves``.
+CROSS_CASES = (("no reference, authors'", "load", None, None, None),
+               ("no reference, controller's", "load", None, None, "controller"),
+               ("half B, reference = half A", "lb", "la", "ua", None),
+               ("half A, reference = half B", "la", "lb", "ub", None))
+
+
+def _cross_day(runs: list[Path], tmp: Path, load: Path, load_c: Path, la: Path, lb: Path,
+               ua: Path, ub: Path) -> list[dict[str, Any]]:
+    """The pair's loaded run (whole, and each half with the other as the reference, its
+    own unloaded half as the reference's calibration) identified with each payload-free
+    run of another day as the calibration (``calibrated`` model): what a user does with a
+    recording of a day whose unloaded twin they do not have. The authors' constants
+    (imported again for these runs) except where the case says the controller's."""
+    data = {"load": load, "la": la, "lb": lb, "ua": ua, "ub": ub}
+    out = []
+    for run in runs:  # imported with the controller's constants
+        csv = SHARED / "unloaded" / f"{run.stem}.csv"
+        authors = _import(csv, tmp / f"{run.stem}_authors.parquet")
+        for label, dat, ref, refcal, constants in CROSS_CASES:
+            cal, d = (run, load_c) if constants else (authors, data[dat])
+            kw = ({"reference": data[ref], "reference_mass": MASS_KG,
+                   "reference_calibration": data[refcal]}
+                  if ref is not None and refcal is not None else {})
+            r = _identify(d, cal, effort_model="calibrated", **kw)
+            err = 100 * (r["mass_kg"] - MASS_KG) / MASS_KG
+            out.append({"calibration": run.stem, "case": label, "mass_kg": r["mass_kg"],
+                        "mass_std": r["mass_std"], "error_pct": err,
+                        "z": (r["mass_kg"] - MASS_KG) / r["mass_std"],
+                        "refused": r["refused"], "time_s": r["time_s"]})
+    return out
+
+
+def _cross_day_lines(cross: list[dict[str, Any]]) -> list[str]:
+    """The README lines of :func:`_cross_day`: a table, error (z) per case, and a summary."""
+    labels = [c[0] for c in CROSS_CASES]
+    lines = ["", "The loaded run with the calibration from another day and motion (each "
+             "payload-free run in turn, `--calibration RUN`; the `calibrated` model; with a "
+             "reference, the other half of the pair is the reference and its unloaded half "
+             "its `--reference-calibration`): error (z) against 2.805 kg.", "",
+             "| calibration | " + " | ".join(labels) + " |",
+             "|---|" + "---|" * len(labels)]
+    for run in dict.fromkeys(c["calibration"] for c in cross):
+        cells = []
+        for label in labels:
+            r = next(c for c in cross if c["calibration"] == run and c["case"] == label)
+            cells.append(("refused" if r["refused"] else "")
+                         + f"{r['error_pct']:+.1f} % ({r['z']:+.2f})")
+        lines.append(f"| {run[3:]} | " + " | ".join(cells) + " |")
+    noref = [c for c in cross if c["case"].startswith("no reference")]
+    ref = [c for c in cross if not c["case"].startswith("no reference")]
+
+    def within(rs: list[dict[str, Any]], pct: float) -> int:
+        return sum(abs(c["error_pct"]) < pct for c in rs)
+
+    lines += ["", f"Without a reference {min(c['error_pct'] for c in noref):+.1f} ... "
+              f"{max(c['error_pct'] for c in noref):+.1f} % ({within(noref, 5)} of "
+              f"{len(noref)} within 5 %, {sum(bool(c['refused']) for c in noref)} refused); "
+              f"with a reference {min(c['error_pct'] for c in ref):+.1f} ... "
+              f"{max(c['error_pct'] for c in ref):+.1f} % ({within(ref, 2)} of {len(ref)} "
+              f"within 2 %); largest |z| {max(abs(c['z']) for c in cross):.2f}."]
+    return lines
 
 
 def _with_clock(csv: Path, out: Path, clock: str) -> Path:

@@ -526,3 +526,27 @@ def test_simulate_implausible_payload(body: str, says: str, tmp_path: Path,
             "--payload", says)
     assert not (tmp_path / "o.parquet").exists()
     assert not (tmp_path / "o.parquet.partial").exists()
+
+
+# -- a robot-alone recording that holds still a joint the payload recording moves ---------
+@pytest.fixture(scope="module")
+def held(rec: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The gripper-only recording with J2-J6 held at their first angle (J1 still moves)."""
+    ds = read_dataset(rec["gripper"])
+    frame = ds.frame.copy()
+    for j in range(2, 7):
+        frame[f"q_{j}"] = float(frame[f"q_{j}"].iloc[0])
+        frame[[f"qd_{j}", f"qdd_{j}"]] = 0.0
+    out = tmp_path_factory.mktemp("held") / "held.parquet"
+    write_dataset(frame, ds.metadata, out)
+    return out
+
+
+@pytest.mark.parametrize("command", ["identify", "identify-online"])
+def test_effort_calibration_that_holds_joints_still_is_refused(
+        command: str, rec: dict[str, Path], held: Path,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    line = refused(capsys, [command, "--source", "effort", "--data", rec["payload"],
+                            "--calibration", held], "--calibration", str(held),
+                   "moves each joint the payload recording moves", "J2 0.00 of")
+    assert "J1" not in line.split("found")[1]  # J1 moves in both: not named

@@ -12,7 +12,21 @@ import pandas as pd
 
 from torch_payload.datasets import Dataset, read_dataset, robot_hash
 
-__all__ = ["as_dataset", "check_gripper_only", "check_robot", "json_safe", "lacks_signal"]
+__all__ = ["COVER_SHARE", "MOVES_RAD", "as_dataset", "check_calibration_covers",
+           "check_gripper_only", "check_robot", "json_safe", "lacks_signal"]
+
+#: A joint moves in a recording when its angle travels at least this far [rad] (max - min
+#: over the whole recording): a joint held still is far below it (the real UR10e's
+#: joint-by-joint runs: < 1e-3 rad on the joints they hold), an excitation far above
+#: (1.8-3.1 rad on J2).
+MOVES_RAD: float = 0.1
+#: ... and a calibration covers a joint that the payload recording moves when its angle
+#: travels at least this share of the payload recording's. On the real UR10e the eight
+#: payload-free runs cover the pair's loaded run at 0.65 or more on every joint (J2 of the
+#: 5-harmonic run, whose calibration gave the largest miss with a reference, +3.4 %); a
+#: joint-by-joint run as the calibration (the others held still) gave -72 ... +8 % with
+#: |z| up to 3.7 (one-off, 2026-12-18): the robot model had seen those joints at one angle.
+COVER_SHARE: float = 0.25
 
 
 def as_dataset(data: Dataset | pd.DataFrame | str | Path, name: str) -> Dataset:
@@ -65,6 +79,39 @@ def check_gripper_only(**recordings: Dataset | None) -> None:
             f"{flag}{where}: the recording holds a payload (its metadata: {mass:g} kg); a "
             "calibration recording must be of the gripper (robot) alone: pass the "
             "recording made without the payload")
+
+
+def check_calibration_covers(ds: Dataset, cal: Dataset, name: str = "calibration") -> None:
+    """Refuse a robot-alone recording ``cal`` (its argument ``name``) that holds still a
+    joint the payload recording ``ds`` moves (:data:`MOVES_RAD`, :data:`COVER_SHARE`): the
+    robot model calibrated on it knows that joint's friction, drive gain and the arm's
+    weight on it at one angle only, and the payload's torques come out of what it then
+    mispredicts (with a std that does not know it).
+
+    Raises:
+        ValueError: ``--NAME FILE: joint J travels X rad in it, the payload recording's Y
+            rad ...``, saying what to record.
+    """
+    from torch_payload.datasets import Q_COLUMNS
+
+    travel = {}
+    for key, rec in (("data", ds), ("cal", cal)):
+        q = rec.frame[list(Q_COLUMNS)].to_numpy("float64")
+        travel[key] = q.max(0) - q.min(0) if len(q) else q.sum(0)
+    short = [j for j in range(len(Q_COLUMNS)) if travel["data"][j] >= MOVES_RAD
+             and not travel["cal"][j] >= COVER_SHARE * travel["data"][j]]
+    if not short:
+        return
+    flag = "--" + name.replace("_", "-")
+    where = f" {cal.path}" if cal.path is not None else ""
+    joints = ", ".join(f"J{j + 1} {travel['cal'][j]:.2f} of {travel['data'][j]:.2f} rad"
+                       for j in short)
+    raise ValueError(
+        f"{flag}{where}: expected a robot-alone motion that moves each joint the payload "
+        f"recording moves (at least {100 * COVER_SHARE:g} % of its travel), found {joints} "
+        "of travel: "
+        "a robot model calibrated there knows those joints at one angle only; record the "
+        "robot alone over the payload recording's motion")
 
 
 def lacks_signal(ds: Dataset, signal: str) -> bool:

@@ -105,6 +105,7 @@ from torch_payload.signal import (
 )
 from torch_payload.usecases._inputs import (
     as_dataset,
+    check_calibration_covers,
     check_gripper_only,
     check_robot,
     json_safe,
@@ -431,6 +432,8 @@ def identify_payload(
     if source == "effort" and cal is None:
         raise ValueError("--calibration: the effort source needs a gripper-only recording to "
                          "calibrate the robot's friction; pass --calibration FILE.parquet")
+    if source == "effort" and cal is not None:
+        check_calibration_covers(ds, cal)
     ref_ds = ref_cal = None
     if reference is not None or reference_mass is not None:
         if source != "effort":

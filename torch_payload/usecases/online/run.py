@@ -32,7 +32,12 @@ from torch_payload.signal import (
     DEFAULT_ORDER,
     filter_variance_inflation,
 )
-from torch_payload.usecases._inputs import as_dataset, check_robot, json_safe
+from torch_payload.usecases._inputs import (
+    as_dataset,
+    check_calibration_covers,
+    check_robot,
+    json_safe,
+)
 from torch_payload.usecases.online._constants import (
     COM_TOLERANCE_MM,
     DEFAULT_WRENCH_NOISE_STD,
@@ -388,6 +393,10 @@ def run_online(
                 "std and friction belong to its own preprocessing: calibrate() with the "
                 "run's settings, or pass noise_std")
     elif calibration is not None:
+        if source == "effort":
+            calibration = as_dataset(calibration, "calibration")
+            for ds in datasets:
+                check_calibration_covers(ds, calibration)
         cal = calibrate(calibration, robot=robot, base_frame=base_frame,
                         sensor_frame=sensor_frame, cutoff_hz=cutoff_hz,
                         effort=source == "effort", filtering=filtering,

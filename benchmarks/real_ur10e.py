@@ -17,6 +17,8 @@ bare ``urdf/ur10e.urdf`` from ``base`` to ``tool0``) into a temporary folder, an
   half with the other as reference) identified with each payload-free run as its
   calibration instead of its unloaded twin, the closest these files come to a recording
   of another day;
+- the joint-by-joint runs (one joint moves, the others held): as the data (truth 0) and as
+  the loaded run's calibration, where the route must refuse what such a motion cannot do;
 - the honesty of the std on payload-free recordings: each unloaded excitation run
   identified against the next one as calibration must give a mass of 0 within its std;
 - the time of each ``identify``;
@@ -235,6 +237,7 @@ def _shipped() -> dict[str, Any]:
         # the calibration from another day and motion (each payload-free run in turn), as a
         # recording of another day would be identified; the calibrated model (the default)
         cross = _cross_day(runs, tmp, load, load_c, la, lb, ua, ub)
+        jointwise = _jointwise(tmp, load, runs[-1])
         # identify-online --source effort on the pair, both models, both constants
         online = [_online(dat, cal, model, label)
                   for label, (dat, cal) in (("authors' constants", (load, unload)),
@@ -263,6 +266,7 @@ def _shipped() -> dict[str, Any]:
                           if r["truth_kg"] else None)
         r["z"] = (r["mass_kg"] - r["truth_kg"]) / r["mass_std"]
     result = {"import_s": import_s, "rows": rows, "online": online, "cross_day": cross,
+              "jointwise": jointwise,
               "identify_50s_one_thread_s": times,
               "identify_50s_one_thread_cpu_s": cpu, "identify_50s_fresh_process": fresh,
               "torque_constants": AUTHORS_GAINS}
@@ -323,6 +327,7 @@ def _shipped() -> dict[str, Any]:
                   f"the first call of a fresh process {fresh[m]['wall_s']:.2f} s wall, "
                   f"{fresh[m]['cpu_s']:.2f} s CPU (target 2 s)."]
     lines += _cross_day_lines(cross)
+    lines += _jointwise_lines(jointwise)
     lines += ["", "`identify-online --source effort` over the pair (the recursive estimator "
               "sample by sample, causal filtering; its final estimate):", "",
               "| constants | model | final mass kg | std kg | error | z | step us (median) |",
@@ -402,6 +407,52 @@ def _cross_day_lines(cross: list[dict[str, Any]]) -> list[str]:
               f"with a reference {min(c['error_pct'] for c in ref):+.1f} ... "
               f"{max(c['error_pct'] for c in ref):+.1f} % ({within(ref, 2)} of {len(ref)} "
               f"within 2 %); largest |z| {max(abs(c['z']) for c in cross):.2f}."]
+    return lines
+
+
+def _jointwise(tmp: Path, load: Path, excitation: Path) -> list[dict[str, Any]]:
+    """The joint-by-joint runs (one joint moves, the others held; payload-free; the
+    authors' constants, ``calibrated`` model) as the data against the longest excitation
+    run as the calibration (truth 0), and as the calibration of the pair's loaded run
+    (which moves every joint: refused, the run holds the other joints still)."""
+    from torch_payload.usecases.identify import identify_payload
+
+    excitation = _import(SHARED / "unloaded" / f"{excitation.stem}.csv",
+                         tmp / f"{excitation.stem}_authors.parquet")
+    out = []
+    for csv in sorted((SHARED / "jointwise").glob("*.csv")):
+        run = _import(csv, tmp / f"{csv.stem}.parquet")
+        row: dict[str, Any] = {"run": csv.stem}
+        for key, data, cal in (("as_data", run, excitation), ("as_calibration", load, run)):
+            try:
+                r = identify_payload(data, calibration=cal, source="effort",
+                                     robot=ROOT / "urdf" / "ur10e.urdf", base_frame="base",
+                                     sensor_frame="tool0", effort_model="calibrated",
+                                     allow_uncertain_gains=True).to_dict()
+                row[key] = {"mass_kg": r["mass_kg"], "mass_std": r["std"][0],
+                            "warnings": r.get("warnings", [])}
+            except ValueError as err:
+                row[key] = {"refused": str(err)}
+        out.append(row)
+    return out
+
+
+def _jointwise_lines(rows: list[dict[str, Any]]) -> list[str]:
+    lines = ["", "The joint-by-joint runs (one joint moves, the others held; payload-free; the "
+             "authors' constants, `calibrated`): as the data with the 50 s excitation as the "
+             "calibration (truth 0 kg), and as the calibration of the pair's loaded run "
+             "(truth 2.805 kg; it moves every joint).", "",
+             "| run | as the data: mass kg +- std | as the calibration of the loaded run |",
+             "|---|---|---|"]
+
+    def cell(r: dict[str, Any]) -> str:
+        if "refused" in r:  # what it found, from its one line
+            return "refused: " + r["refused"].split(" found ", 1)[1].split(": ")[0]
+        return f"{r['mass_kg']:.3f} +- {r['mass_std']:.3f}"
+
+    for r in rows:
+        lines.append(f"| {r['run'][3:]} | {cell(r['as_data'])} | "
+                     f"{cell(r['as_calibration'])} |")
     return lines
 
 

@@ -24,7 +24,7 @@ MOVES_RAD: float = 0.1
 #: travels at least this share of the payload recording's. On the real UR10e the eight
 #: payload-free runs cover the pair's loaded run at 0.65 or more on every joint (J2 of the
 #: 5-harmonic run, whose calibration gave the largest miss with a reference, +3.4 %); a
-#: joint-by-joint run as the calibration (the others held still) gave -72 ... +8 % with
+#: joint-by-joint run as the calibration (the others held still) gave -90 ... +8 % with
 #: |z| up to 3.7 (one-off, 2026-12-18): the robot model had seen those joints at one angle.
 COVER_SHARE: float = 0.25
 

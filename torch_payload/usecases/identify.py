@@ -550,6 +550,7 @@ def identify_payload(
                             f"{harmonics[0]}-{harmonics[-1]} of the "
                             "motor angle (RIPPLE)" if RIPPLE else "")
                          + " identified from the calibration and payload recordings together")
+        _refuse_unidentified_mass(res, text, base_frame, sensor_frame, ds)
         if calibrated.get("calibrated_joints"):
             scales = ", ".join(f"J{j} {v:.4f}" for j, v in calibrated["scale"].items())
             notes.append(f"drive gains calibrated on the reference ({reference_mass:g} kg): "
@@ -1636,6 +1637,42 @@ def _weighted_passes(R: torch.Tensor, n_rows: int
 #: 7-8 % of the mass for the gains, and the mass was 11-15 % low; the controller's own
 #: (5 % each) 4 %, the mass within 2.6 % (``benchmarks/real_ur10e.py``).
 GAIN_REFUSAL_SHARE: float = 0.05
+
+
+#: An effort recording whose payload mass is not identified (within
+#: :data:`~torch_payload.rigid_body.identification.Z_WARN` std of zero) with a std above
+#: this share of the moving arm's own mass (the URDF's links from the base to the sensor
+#: frame) is refused: such a std says the motion cannot tell a payload from none, and the
+#: estimate is noise (the real UR10e's runs that move J1 or J5 alone: -295 +- 182 kg and
+#: +2073 +- 954 kg, the arm 29 kg; the excitations' std 0.05-0.32 kg, their halves
+#: included; one-off, 2026-12-18). A payload-free excitation is answered (its std is small).
+UNIDENTIFIED_MASS_SHARE: float = 0.1
+
+
+def _refuse_unidentified_mass(res: IdentificationResult, text: str, base: str, sensor: str,
+                              ds: Dataset) -> None:
+    """Raise where the effort route's mass is not identified and its std is above
+    :data:`UNIDENTIFIED_MASS_SHARE` of the arm's mass (names the joints the recording holds
+    still, the usual cause)."""
+    from torch_payload.description.urdf import read_urdf
+    from torch_payload.usecases._inputs import MOVES_RAD
+
+    mass, std = float(res.parameters.mass), float(res.std[0])
+    model = read_urdf(text)
+    arm = sum(i.mass for j in model.path(base, sensor)
+              if (i := model.inertials.get(j.child)) is not None)
+    if abs(mass) > Z_WARN * std or not (arm > 0 and std > UNIDENTIFIED_MASS_SHARE * arm):
+        return  # (a URDF without the links' masses gives no scale: answered)
+    q = ds.frame[list(Q_COLUMNS)].to_numpy("float64")
+    still = [j + 1 for j, t in enumerate(q.max(0) - q.min(0)) if not t >= MOVES_RAD]
+    where = f" {ds.path}" if ds.path is not None else ""
+    raise ValueError(
+        f"data{where}: expected a motion that identifies the payload's mass, found "
+        f"{mass:.4g} +- {std:.3g} kg (within {Z_WARN:g} std of zero, the std above "
+        f"{100 * UNIDENTIFIED_MASS_SHARE:g} % of the arm's own {arm:.3g} kg)"
+        + (f" with {', '.join(f'J{j}' for j in still)} held still" if still else "")
+        + ": record a motion that moves the joints carrying the payload's weight through "
+        "several postures (an excitation)")
 
 
 def _refuse_uncertain_gains(res: IdentificationResult, calibrated: dict[str, Any],

@@ -130,13 +130,15 @@ def _identify(data: Path, cal: Path, effort_model: str = "urdf", **kw: Any) -> d
             "time_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
 
 
-def _online(data: Path, cal: Path, model: str, case: str) -> dict[str, Any]:
+def _online(data: Path, cal: Path, model: str, case: str, *, per_sample: bool = True
+            ) -> dict[str, Any]:
     """``identify-online --source effort --effort-model model`` over ``data``, driven
-    per sample as a controller would (``per_sample``: the step timed whole)."""
+    per sample as a controller would (``per_sample``: the step timed whole; else the
+    vectorised run, the same estimates)."""
     from torch_payload.usecases.online import run_online
 
     run = run_online(data, calibration=cal, source="effort", effort_model=model,
-                     per_sample=True, robot=ROOT / "urdf" / "ur10e.urdf", base_frame="base",
+                     per_sample=per_sample, robot=ROOT / "urdf" / "ur10e.urdf", base_frame="base",
                      sensor_frame="tool0")
     m, s = float(run.final.mass), float(run.std[-1, 0])
     return {"case": case, "model": model, "mass_kg": m, "mass_std": s,
@@ -353,6 +355,11 @@ CROSS_CASES = (("no reference, authors'", "load", None, None, None),
                ("half A, reference = half B", "la", "lb", "ub", None))
 
 
+#: ... and ``identify-online --source effort`` over the whole loaded run (its final
+#: estimate), with either constants.
+ONLINE_CASES = ("online, authors'", "online, controller's")
+
+
 def _cross_day(runs: list[Path], tmp: Path, load: Path, load_c: Path, la: Path, lb: Path,
                ua: Path, ub: Path) -> list[dict[str, Any]]:
     """The pair's loaded run (whole, and each half with the other as the reference, its
@@ -376,12 +383,17 @@ def _cross_day(runs: list[Path], tmp: Path, load: Path, load_c: Path, la: Path, 
                         "mass_std": r["mass_std"], "error_pct": err,
                         "z": (r["mass_kg"] - MASS_KG) / r["mass_std"],
                         "refused": r["refused"], "time_s": r["time_s"]})
+        for label, d, cal in ((ONLINE_CASES[0], load, authors), (ONLINE_CASES[1], load_c, run)):
+            o = _online(d, cal, "calibrated", label, per_sample=False)
+            out.append({"calibration": run.stem, "case": label, "mass_kg": o["mass_kg"],
+                        "mass_std": o["mass_std"], "error_pct": o["error_pct"], "z": o["z"],
+                        "refused": None})
     return out
 
 
 def _cross_day_lines(cross: list[dict[str, Any]]) -> list[str]:
     """The README lines of :func:`_cross_day`: a table, error (z) per case, and a summary."""
-    labels = [c[0] for c in CROSS_CASES]
+    labels = [c[0] for c in CROSS_CASES] + list(ONLINE_CASES)
     lines = ["", "The loaded run with the calibration from another day and motion (each "
              "payload-free run in turn, `--calibration RUN`; the `calibrated` model; with a "
              "reference, the other half of the pair is the reference and its unloaded half "
@@ -396,7 +408,8 @@ def _cross_day_lines(cross: list[dict[str, Any]]) -> list[str]:
                          + f"{r['error_pct']:+.1f} % ({r['z']:+.2f})")
         lines.append(f"| {run[3:]} | " + " | ".join(cells) + " |")
     noref = [c for c in cross if c["case"].startswith("no reference")]
-    ref = [c for c in cross if not c["case"].startswith("no reference")]
+    ref = [c for c in cross if c["case"].startswith("half")]
+    online = [c for c in cross if c["case"] in ONLINE_CASES]
 
     def within(rs: list[dict[str, Any]], pct: float) -> int:
         return sum(abs(c["error_pct"]) < pct for c in rs)
@@ -406,7 +419,9 @@ def _cross_day_lines(cross: list[dict[str, Any]]) -> list[str]:
               f"{len(noref)} within 5 %, {sum(bool(c['refused']) for c in noref)} refused); "
               f"with a reference {min(c['error_pct'] for c in ref):+.1f} ... "
               f"{max(c['error_pct'] for c in ref):+.1f} % ({within(ref, 2)} of {len(ref)} "
-              f"within 2 %); largest |z| {max(abs(c['z']) for c in cross):.2f}."]
+              f"within 2 %); online {min(c['error_pct'] for c in online):+.1f} ... "
+              f"{max(c['error_pct'] for c in online):+.1f} % ({within(online, 5)} of "
+              f"{len(online)} within 5 %); largest |z| {max(abs(c['z']) for c in cross):.2f}."]
     return lines
 
 

@@ -351,6 +351,19 @@ def test_online_and_report_work_on_recordings_without_a_wrench(rec: dict[str, Pa
     # the prediction table: rows of the efforts, none of the (absent) wrench
     assert "<td>efforts</td><td>effort_2</td>" in text
     assert "<td>wrench</td>" not in text
+    # a calibration that holds J2-J6 still cannot serve these efforts: refused for that,
+    # not for the wrench that an effort-only recording lacks anyway
+    cal_ds = read_dataset(paths["cal"])
+    frame = cal_ds.frame.copy()
+    for j in range(2, 7):
+        frame[f"q_{j}"] = float(frame[f"q_{j}"].iloc[0])
+        frame[[f"qd_{j}", f"qdd_{j}"]] = 0.0
+    held = tmp_path / "held.parquet"
+    write_dataset(frame, cal_ds.metadata, held)
+    with pytest.raises(ValueError, match=r"^--calibration .*held\.parquet: expected a "
+                       r"robot-alone motion that moves each joint .* found J2 0\.00 of"):
+        write_report(paths["pay"], out=tmp_path / "r2.html", calibration=held)
+    assert not (tmp_path / "r2.html").exists()
 
 
 # ------------------------------------------------------------ the calibrated effort model

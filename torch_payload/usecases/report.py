@@ -30,7 +30,12 @@ import torch
 from torch_payload.datasets import COLUMN_UNITS, EFFORT_COLUMNS, WRENCH_COLUMNS, Dataset
 from torch_payload.datasets.io import write_atomically
 from torch_payload.rigid_body import PHI_NAMES, InertialParameters, regressor
-from torch_payload.usecases._inputs import as_dataset, check_robot, lacks_signal
+from torch_payload.usecases._inputs import (
+    as_dataset,
+    check_calibration_covers,
+    check_robot,
+    lacks_signal,
+)
 
 __all__ = ["write_report"]
 
@@ -102,12 +107,19 @@ def write_report(
         frames: dict[str, Any] = {"robot": robot, "base_frame": base_frame,
                                   "sensor_frame": sensor_frame}
         cal = None
-        if calibration is not None:  # once, for both online runs
+        effort_only = lacks_signal(ds, "wrench")
+        if calibration is not None and effort_only:
+            # the efforts are all there is: a calibration that cannot serve them is refused
+            # for what it lacks (the F/T route it would fall back to has no wrench either)
+            calibration = as_dataset(calibration, "calibration")
+            check_calibration_covers(ds, calibration)
+            cal = calibrate(calibration, effort=True, **frames)
+        elif calibration is not None:  # once, for both online runs
             try:
                 cal = calibrate(calibration, effort=True, **frames)
             except ValueError:  # a joint that never moves there: no friction, F/T only
                 cal = calibrate(calibration, effort=False, **frames)
-        if lacks_signal(ds, "wrench"):
+        if effort_only:
             # joint currents only (a bare arm): the effort route, both ways
             if cal is None or cal.friction is None:
                 raise ValueError("calibration: a recording without a wrench is reported "

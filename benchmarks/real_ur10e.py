@@ -17,8 +17,8 @@ bare ``urdf/ur10e.urdf`` from ``base`` to ``tool0``) into a temporary folder, an
   half with the other as reference) identified with each payload-free run as its
   calibration instead of its unloaded twin, the closest these files come to a recording
   of another day;
-- the joint-by-joint runs (one joint moves, the others held): as the data (truth 0) and as
-  the loaded run's calibration, where the route must refuse what such a motion cannot do;
+- the joint-by-joint runs (one joint swept at a time): as the data (truth 0) and as the
+  loaded run's calibration, where the route must refuse what such a motion cannot do;
 - the honesty of the std on payload-free recordings: each unloaded excitation run
   identified against the next one as calibration must give a mass of 0 within its std;
 - the time of each ``identify``;
@@ -119,6 +119,8 @@ def _identify(data: Path, cal: Path, effort_model: str = "urdf", **kw: Any) -> d
         r = identify_payload(data, calibration=cal, source="effort", robot=ROOT / "urdf" /
                              "ur10e.urdf", base_frame="base", sensor_frame="tool0", **kw)
     except ValueError as err:
+        if "--allow-uncertain-gains" not in str(err):
+            raise  # (only the gains' refusal has an estimate behind it)
         refused = str(err)
         r = identify_payload(data, calibration=cal, source="effort", robot=ROOT / "urdf" /
                              "ur10e.urdf", base_frame="base", sensor_frame="tool0",
@@ -404,7 +406,7 @@ def _cross_day_lines(cross: list[dict[str, Any]]) -> list[str]:
         cells = []
         for label in labels:
             r = next(c for c in cross if c["calibration"] == run and c["case"] == label)
-            cells.append(("refused" if r["refused"] else "")
+            cells.append(("refused, " if r["refused"] else "")
                          + f"{r['error_pct']:+.1f} % ({r['z']:+.2f})")
         lines.append(f"| {run[3:]} | " + " | ".join(cells) + " |")
     noref = [c for c in cross if c["case"].startswith("no reference")]
@@ -426,10 +428,13 @@ def _cross_day_lines(cross: list[dict[str, Any]]) -> list[str]:
 
 
 def _jointwise(tmp: Path, load: Path, excitation: Path) -> list[dict[str, Any]]:
-    """The joint-by-joint runs (one joint moves, the others held; payload-free; the
-    authors' constants, ``calibrated`` model) as the data against the longest excitation
-    run as the calibration (truth 0), and as the calibration of the pair's loaded run
-    (which moves every joint: refused, the run holds the other joints still)."""
+    """The joint-by-joint runs (one joint swept at a time, the others held; the J5 and J6
+    runs also move others; payload-free; the authors' constants, ``calibrated`` model) as
+    the data against the longest excitation run as the calibration (truth 0), and as the
+    calibration of the pair's loaded run (which moves every joint). Where the calibration
+    is refused for what it does not cover, the estimate without that check beside it."""
+    from unittest import mock
+
     from torch_payload.usecases.identify import identify_payload
 
     excitation = _import(SHARED / "unloaded" / f"{excitation.stem}.csv",
@@ -448,21 +453,43 @@ def _jointwise(tmp: Path, load: Path, excitation: Path) -> list[dict[str, Any]]:
                             "warnings": r.get("warnings", [])}
             except ValueError as err:
                 row[key] = {"refused": str(err)}
+                if key == "as_calibration":  # what the check keeps from the user
+                    # (and the mass check, which such a calibration can trip in turn)
+                    with mock.patch("torch_payload.usecases.identify."
+                                    "check_calibration_covers"), \
+                            mock.patch("torch_payload.usecases.identify."
+                                       "_refuse_unidentified_mass"):
+                        r = identify_payload(
+                            data, calibration=cal, source="effort",
+                            robot=ROOT / "urdf" / "ur10e.urdf", base_frame="base",
+                            sensor_frame="tool0", effort_model="calibrated",
+                            allow_uncertain_gains=True).to_dict()
+                    row[key]["unchecked"] = {
+                        "mass_kg": r["mass_kg"], "mass_std": r["std"][0],
+                        "z": (r["mass_kg"] - MASS_KG) / r["std"][0]}
         out.append(row)
     return out
 
 
 def _jointwise_lines(rows: list[dict[str, Any]]) -> list[str]:
-    lines = ["", "The joint-by-joint runs (one joint moves, the others held; payload-free; the "
-             "authors' constants, `calibrated`): as the data with the 50 s excitation as the "
-             "calibration (truth 0 kg), and as the calibration of the pair's loaded run "
-             "(truth 2.805 kg; it moves every joint).", "",
+    lines = ["", "The joint-by-joint runs (one joint swept at a time, the others held; the J5 "
+             "and J6 runs move others too; payload-free; the authors' constants, "
+             "`calibrated`): as the data with the 50 s excitation as the calibration (truth "
+             "0 kg), and as the calibration of the pair's loaded run (truth 2.805 kg; it "
+             "moves every joint), with the estimate that the refusal keeps back (the check "
+             "switched off, z against 2.805 kg).", "",
              "| run | as the data: mass kg +- std | as the calibration of the loaded run |",
              "|---|---|---|"]
 
     def cell(r: dict[str, Any]) -> str:
         if "refused" in r:  # what it found, from its one line
-            return "refused: " + r["refused"].split(" found ", 1)[1].split(": ")[0]
+            found = r["refused"].split(" found ", 1)[-1].split(": ")[0]
+            out = "refused: " + found.split(" (the payload recording ")[0]
+            if "unchecked" in r:
+                u = r["unchecked"]
+                out += (f" (without the check {u['mass_kg']:.3f} +- {u['mass_std']:.3f} kg, "
+                        f"z {u['z']:+.2f})")
+            return out
         return f"{r['mass_kg']:.3f} +- {r['mass_std']:.3f}"
 
     for r in rows:

@@ -112,3 +112,35 @@ def test_report_with_a_calibration_that_cannot_calibrate_the_efforts(
     out = write_report(rec["data"], out=tmp_path / "r.html", calibration=cart)
     text = out.read_text(encoding="utf-8")
     assert "online (RLS)" in text and "online (RLS, efforts only)" not in text
+
+
+def test_report_leaves_out_the_efforts_run_a_calibration_does_not_cover(
+        rec: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """F/T data with a robot-alone excitation of a sixth of the amplitude: its joints move
+    (the efforts' friction can be calibrated) but over too little of the payload run's
+    travel, so the report keeps the F/T runs and leaves out the efforts-only one."""
+    import dataclasses
+
+    from torch_payload.datasets import read_dataset
+    from torch_payload.sim import TrajectoryPlanner
+    from torch_payload.usecases._inputs import COVER_SHARE, joint_travel
+    from torch_payload.usecases.online import calibrate
+
+    plan = TrajectoryPlanner.plan_excitation
+
+    def small(self: TrajectoryPlanner, *args: object, **kw: object) -> object:
+        tr = plan(self, *args, **kw)
+        return dataclasses.replace(tr, a=tr.a / 6, b=tr.b / 6)
+
+    monkeypatch.setattr(TrajectoryPlanner, "plan_excitation", small)
+    cal = tmp_path / "small.parquet"
+    generate_dataset(GenerationConfig(dataset="excitation", trajectories=1, seed=61,
+                                      noise="realistic", excitation_duration=6.0), cal,
+                     progress=False)
+    monkeypatch.undo()
+    share = joint_travel(read_dataset(cal)) / joint_travel(read_dataset(rec["data"]))
+    assert (share < COVER_SHARE).any()
+    assert calibrate(cal).friction is not None  # the efforts alone would have had a run
+    text = write_report(rec["data"], out=tmp_path / "r.html", calibration=cal).read_text(
+        encoding="utf-8")
+    assert "online (RLS)" in text and "online (RLS, efforts only)" not in text

@@ -12,9 +12,14 @@ import pytest
 import torch
 
 from torch_payload.datasets import Q_COLUMNS, Dataset, read_dataset
-from torch_payload.description.urdf import read_urdf
 from torch_payload.sim import GenerationConfig, default_urdf_path, generate_dataset
-from torch_payload.usecases._inputs import COVER_SHARE, MOVES_RAD, check_calibration_covers
+from torch_payload.usecases._inputs import (
+    COVER_RAD,
+    COVER_SHARE,
+    MOVES_RAD,
+    arm_mass,
+    check_calibration_covers,
+)
 from torch_payload.usecases.identify import (
     UNIDENTIFIED_MASS_SHARE,
     Z_WARN,
@@ -51,18 +56,12 @@ def test_a_calibration_that_covers_the_motion_passes(base: Dataset) -> None:
 def test_a_joint_held_still_in_the_calibration_is_named(base: Dataset) -> None:
     data = _with_travel(base, [1.0, 2.0, 1.0, 1.0, 1.0, 1.0])
     cal = _with_travel(base, [1.0, 0.0, 0.9 * COVER_SHARE, 1.0, 1.0, 1.0])
-    with pytest.raises(ValueError, match=r"^--reference-calibration: expected .* found "
+    with pytest.raises(ValueError, match=r"^--calibration: expected .* found "
                        r"J2 0\.00 of 2\.00 rad, J3 0\.23 of 1\.00 rad of travel: "):
-        check_calibration_covers(data, cal, "reference_calibration")
+        check_calibration_covers(data, cal)
     # the joint that the data moves too little to count is not asked of the calibration
     check_calibration_covers(_with_travel(base, [1.0, 0.5 * MOVES_RAD, 0.0, 1.0, 1.0, 1.0]),
                              _with_travel(base, [1.0, 0.0, 0.0, 1.0, 1.0, 1.0]))
-
-
-def _arm_mass(text: str) -> float:
-    model = read_urdf(text)
-    return sum(i.mass for j in model.path("base", "ft_frame")
-               if (i := model.inertials.get(j.child)) is not None)
 
 
 def _result(mass: float, std: float) -> SimpleNamespace:
@@ -73,11 +72,11 @@ def _result(mass: float, std: float) -> SimpleNamespace:
 
 def test_a_mass_the_motion_does_not_identify_is_refused(base: Dataset) -> None:
     text = default_urdf_path().read_text()
-    arm = _arm_mass(text)
-    assert 15 < arm < 25  # the UR5's moving links, ~18 kg: the scale of the rule
+    arm = arm_mass(text, "base", "ft_frame")
+    assert 15 < arm < 25  # the UR5's moving links, ~18 kg (not the gripper behind the sensor)
     big = 1.5 * UNIDENTIFIED_MASS_SHARE * arm
     held = _with_travel(base, [1.0, 0.0, 0.0, 0.0, 2.0, 0.0])
-    with pytest.raises(ValueError, match=r"^data: expected a motion that identifies the "
+    with pytest.raises(ValueError, match=r"^--data: expected a motion that identifies the "
                        r"payload's mass, found -2\.\d+ \+- 2\.\d+ kg .* with J2, J3, J4, "
                        r"J6 held still: record a motion"):
         _refuse_unidentified_mass(_result(-0.8 * big, big), text, "base", "ft_frame", held)
@@ -87,3 +86,12 @@ def test_a_mass_the_motion_does_not_identify_is_refused(base: Dataset) -> None:
                               held)
     small = 0.9 * UNIDENTIFIED_MASS_SHARE * arm
     _refuse_unidentified_mass(_result(0.5 * small, small), text, "base", "ft_frame", held)
+
+
+def test_a_long_travel_asks_a_radian_of_the_calibration(base: Dataset) -> None:
+    """A log that turns J1 through 8 rad is covered by a calibration that sweeps it through
+    COVER_RAD, not a quarter of 8 rad."""
+    data = _with_travel(base, [8.0, 1.0, 1.0, 1.0, 1.0, 1.0])
+    check_calibration_covers(data, _with_travel(base, [1.001 * COVER_RAD, 1, 1, 1, 1, 1]))
+    with pytest.raises(ValueError, match=r"found J1 0\.90 of 8\.00 rad of travel"):
+        check_calibration_covers(data, _with_travel(base, [0.9 * COVER_RAD, 1, 1, 1, 1, 1]))

@@ -8,25 +8,33 @@ import math
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from torch_payload.datasets import Dataset, read_dataset, robot_hash
 
-__all__ = ["COVER_SHARE", "MOVES_RAD", "as_dataset", "check_calibration_covers",
-           "check_gripper_only", "check_robot", "json_safe", "lacks_signal"]
+__all__ = ["COVER_RAD", "COVER_SHARE", "MOVES_RAD", "arm_mass", "as_dataset",
+           "check_calibration_covers", "check_gripper_only", "check_robot", "joint_travel",
+           "json_safe", "lacks_signal"]
 
 #: A joint moves in a recording when its angle travels at least this far [rad] (max - min
 #: over the whole recording): a joint held still is far below it (the real UR10e's
-#: joint-by-joint runs: < 1e-3 rad on the joints they hold), an excitation far above
-#: (1.8-3.1 rad on J2).
+#: joint-by-joint runs: <= 3e-3 rad on the joints they hold), an excitation far above
+#: (1.8-3.2 rad on J2).
 MOVES_RAD: float = 0.1
 #: ... and a calibration covers a joint that the payload recording moves when its angle
-#: travels at least this share of the payload recording's. On the real UR10e the eight
-#: payload-free runs cover the pair's loaded run at 0.65 or more on every joint (J2 of the
-#: 5-harmonic run, whose calibration gave the largest miss with a reference, +3.4 %); a
-#: joint-by-joint run as the calibration (the others held still) gave -90 ... +8 % with
-#: |z| up to 3.7 (one-off, 2026-12-18): the robot model had seen those joints at one angle.
+#: travels at least this share of the payload recording's, or :data:`COVER_RAD`. On the
+#: real UR10e the eight payload-free runs cover the pair's loaded run at a share of 0.41 or
+#: more (J1 of the 5-harmonic run, whose calibration also covers J2 least, 0.65, and gave
+#: the largest miss with a reference, +3.4 %); the joint-by-joint runs as the calibration
+#: give 0.80 +- 0.54 kg for 2.805 kg (z -3.7), two stds of 6 and 73 kg, three within 6 %
+#: (``benchmarks/real_ur10e.py``, the check switched off): the robot model has seen those
+#: joints at one angle, and its std need not know it.
 COVER_SHARE: float = 0.25
+#: ... a travel [rad] that covers whatever the payload recording does: a joint swept
+#: through a radian has shown its friction and drive gain (an assumption; it keeps a long
+#: log that turns a joint several times from asking the calibration to do the same).
+COVER_RAD: float = 1.0
 
 
 def as_dataset(data: Dataset | pd.DataFrame | str | Path, name: str) -> Dataset:
@@ -81,37 +89,50 @@ def check_gripper_only(**recordings: Dataset | None) -> None:
             "recording made without the payload")
 
 
-def check_calibration_covers(ds: Dataset, cal: Dataset, name: str = "calibration") -> None:
-    """Refuse a robot-alone recording ``cal`` (its argument ``name``) that holds still a
-    joint the payload recording ``ds`` moves (:data:`MOVES_RAD`, :data:`COVER_SHARE`): the
-    robot model calibrated on it knows that joint's friction, drive gain and the arm's
-    weight on it at one angle only, and the payload's torques come out of what it then
-    mispredicts (with a std that does not know it).
-
-    Raises:
-        ValueError: ``--NAME FILE: joint J travels X rad in it, the payload recording's Y
-            rad ...``, saying what to record.
-    """
+def joint_travel(ds: Dataset) -> np.ndarray:
+    """``(6,)`` [rad] each joint's travel in ``ds`` (max - min of its angle; 0 when empty)."""
     from torch_payload.datasets import Q_COLUMNS
 
-    travel = {}
-    for key, rec in (("data", ds), ("cal", cal)):
-        q = rec.frame[list(Q_COLUMNS)].to_numpy("float64")
-        travel[key] = q.max(0) - q.min(0) if len(q) else q.sum(0)
-    short = [j for j in range(len(Q_COLUMNS)) if travel["data"][j] >= MOVES_RAD
-             and not travel["cal"][j] >= COVER_SHARE * travel["data"][j]]
+    q = ds.frame[list(Q_COLUMNS)].to_numpy("float64")
+    return q.max(0) - q.min(0) if len(q) else np.zeros(len(Q_COLUMNS))
+
+
+def arm_mass(text: str, base: str, sensor: str) -> float:
+    """The moving arm's mass [kg]: the URDF ``text``'s links on the path from ``base`` to
+    ``sensor`` (those behind the sensor, the gripper and payload, not)."""
+    from torch_payload.description.urdf import read_urdf
+
+    model = read_urdf(text)
+    return float(sum(i.mass for j in model.path(base, sensor)
+                     if (i := model.inertials.get(j.child)) is not None))
+
+
+def check_calibration_covers(ds: Dataset, cal: Dataset) -> None:
+    """Refuse a robot-alone recording ``cal`` (``--calibration``) that holds still a joint
+    the payload recording ``ds`` moves (:data:`MOVES_RAD`, :data:`COVER_SHARE`,
+    :data:`COVER_RAD`): the robot model calibrated on it knows that joint's friction, drive
+    gain and the arm's weight on it at one angle only, and the payload's torques come out
+    of what it then mispredicts (with a std that does not know it).
+
+    Raises:
+        ValueError: ``--calibration FILE: expected a robot-alone motion that moves each
+            joint the payload recording moves ..., found J2 0.00 of 2.81 rad ... of travel
+            (the payload recording FILE): ...``, saying what to record.
+    """
+    data, own = joint_travel(ds), joint_travel(cal)
+    short = [j for j in range(len(data)) if data[j] >= MOVES_RAD
+             and not own[j] >= min(COVER_SHARE * data[j], COVER_RAD)]
     if not short:
         return
-    flag = "--" + name.replace("_", "-")
     where = f" {cal.path}" if cal.path is not None else ""
-    joints = ", ".join(f"J{j + 1} {travel['cal'][j]:.2f} of {travel['data'][j]:.2f} rad"
-                       for j in short)
+    of = f" (the payload recording {ds.path})" if ds.path is not None else ""
+    joints = ", ".join(f"J{j + 1} {own[j]:.2f} of {data[j]:.2f} rad" for j in short)
     raise ValueError(
-        f"{flag}{where}: expected a robot-alone motion that moves each joint the payload "
-        f"recording moves (at least {100 * COVER_SHARE:g} % of its travel), found {joints} "
-        "of travel: "
-        "a robot model calibrated there knows those joints at one angle only; record the "
-        "robot alone over the payload recording's motion")
+        f"--calibration{where}: expected a robot-alone motion that moves each joint the "
+        f"payload recording moves (at least {100 * COVER_SHARE:g} % of its travel or "
+        f"{COVER_RAD:g} rad), found {joints} of travel{of}: a robot model calibrated there "
+        "knows those joints at one angle only; record the robot alone over the payload "
+        "recording's motion")
 
 
 def lacks_signal(ds: Dataset, signal: str) -> bool:

@@ -432,8 +432,6 @@ def identify_payload(
     if source == "effort" and cal is None:
         raise ValueError("--calibration: the effort source needs a gripper-only recording to "
                          "calibrate the robot's friction; pass --calibration FILE.parquet")
-    if source == "effort" and cal is not None:
-        check_calibration_covers(ds, cal)
     ref_ds = ref_cal = None
     if reference is not None or reference_mass is not None:
         if source != "effort":
@@ -453,6 +451,8 @@ def identify_payload(
         raise ValueError("--reference-calibration: goes with --reference and "
                          "--reference-mass")
     check_gripper_only(calibration=cal, reference_calibration=ref_cal)
+    if source == "effort" and cal is not None:
+        check_calibration_covers(ds, cal)
     if gain_std is not None and not (math.isfinite(gain_std) and gain_std >= 0):
         raise ValueError(f"--gain-std: expected a relative std >= 0, got {gain_std}")
     calibrated: dict[str, Any] = {}
@@ -1654,20 +1654,16 @@ def _refuse_unidentified_mass(res: IdentificationResult, text: str, base: str, s
     """Raise where the effort route's mass is not identified and its std is above
     :data:`UNIDENTIFIED_MASS_SHARE` of the arm's mass (names the joints the recording holds
     still, the usual cause)."""
-    from torch_payload.description.urdf import read_urdf
-    from torch_payload.usecases._inputs import MOVES_RAD
+    from torch_payload.usecases._inputs import MOVES_RAD, arm_mass, joint_travel
 
     mass, std = float(res.parameters.mass), float(res.std[0])
-    model = read_urdf(text)
-    arm = sum(i.mass for j in model.path(base, sensor)
-              if (i := model.inertials.get(j.child)) is not None)
+    arm = arm_mass(text, base, sensor)
     if abs(mass) > Z_WARN * std or not (arm > 0 and std > UNIDENTIFIED_MASS_SHARE * arm):
         return  # (a URDF without the links' masses gives no scale: answered)
-    q = ds.frame[list(Q_COLUMNS)].to_numpy("float64")
-    still = [j + 1 for j, t in enumerate(q.max(0) - q.min(0)) if not t >= MOVES_RAD]
+    still = [j + 1 for j, t in enumerate(joint_travel(ds)) if not t >= MOVES_RAD]
     where = f" {ds.path}" if ds.path is not None else ""
     raise ValueError(
-        f"data{where}: expected a motion that identifies the payload's mass, found "
+        f"--data{where}: expected a motion that identifies the payload's mass, found "
         f"{mass:.4g} +- {std:.3g} kg (within {Z_WARN:g} std of zero, the std above "
         f"{100 * UNIDENTIFIED_MASS_SHARE:g} % of the arm's own {arm:.3g} kg)"
         + (f" with {', '.join(f'J{j}' for j in still)} held still" if still else "")

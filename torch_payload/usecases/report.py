@@ -33,6 +33,7 @@ from torch_payload.rigid_body import PHI_NAMES, InertialParameters, regressor
 from torch_payload.usecases._inputs import (
     as_dataset,
     check_calibration_covers,
+    check_gripper_only,
     check_robot,
     lacks_signal,
 )
@@ -108,11 +109,19 @@ def write_report(
                                   "sensor_frame": sensor_frame}
         cal = None
         effort_only = lacks_signal(ds, "wrench")
-        if calibration is not None and effort_only:
-            # the efforts are all there is: a calibration that cannot serve them is refused
-            # for what it lacks (the F/T route it would fall back to has no wrench either)
+        covers = True
+        if calibration is not None:
             calibration = as_dataset(calibration, "calibration")
-            check_calibration_covers(ds, calibration)
+            check_robot(calibration, text, "calibration")
+            check_gripper_only(calibration=calibration)
+            try:
+                check_calibration_covers(ds, calibration)
+            except ValueError:
+                if effort_only:  # the efforts are all there is: refused for what it lacks
+                    raise
+                covers = False  # (F/T data: reported without the efforts-only run)
+        if calibration is not None and effort_only:
+            # (no fallback: the F/T route would need the wrench the recording lacks)
             cal = calibrate(calibration, effort=True, **frames)
         elif calibration is not None:  # once, for both online runs
             try:
@@ -135,7 +144,7 @@ def write_report(
         else:
             models = {"batch (OLS)": identify_payload(ds, calibration=calibration, **frames),
                       "online (RLS)": run_online(ds, calibration=cal, **frames)}
-        if (cal is not None and cal.friction is not None
+        if (cal is not None and cal.friction is not None and covers
                 and "online (RLS, efforts only)" not in models):
             models["online (RLS, efforts only)"] = run_online(ds, calibration=cal,
                                                               source="effort", **frames)

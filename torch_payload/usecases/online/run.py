@@ -35,6 +35,7 @@ from torch_payload.signal import (
 from torch_payload.usecases._inputs import (
     as_dataset,
     check_calibration_covers,
+    check_gripper_only,
     check_robot,
     json_safe,
 )
@@ -393,8 +394,10 @@ def run_online(
                 "std and friction belong to its own preprocessing: calibrate() with the "
                 "run's settings, or pass noise_std")
     elif calibration is not None:
-        if source == "effort":
+        if source == "effort":  # (calibrate() checks the robot and the payload again)
             calibration = as_dataset(calibration, "calibration")
+            check_robot(calibration, text, "calibration")
+            check_gripper_only(calibration=calibration)
             for ds in datasets:
                 check_calibration_covers(ds, calibration)
         cal = calibrate(calibration, robot=robot, base_frame=base_frame,

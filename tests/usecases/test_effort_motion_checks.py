@@ -5,6 +5,7 @@ std above a tenth of the arm's mass, is refused (``_refuse_unidentified_mass``).
 
 from __future__ import annotations
 
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -95,3 +96,26 @@ def test_a_long_travel_asks_a_radian_of_the_calibration(base: Dataset) -> None:
     check_calibration_covers(data, _with_travel(base, [1.001 * COVER_RAD, 1, 1, 1, 1, 1]))
     with pytest.raises(ValueError, match=r"found J1 0\.90 of 8\.00 rad of travel"):
         check_calibration_covers(data, _with_travel(base, [0.9 * COVER_RAD, 1, 1, 1, 1, 1]))
+
+
+def test_an_online_stream_says_when_the_mass_is_not_identified(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """identify-online is not refused at the end of a stream: its notes say it. A
+    payload-free stream's mass is near zero, an answer, unless the std's scale is made 0."""
+    import torch_payload.usecases.identify as ident
+    from torch_payload.usecases.online import run_online
+
+    paths = {}
+    for name, seed in (("cal", 3), ("data", 4)):
+        paths[name] = tmp_path / f"{name}.parquet"
+        generate_dataset(GenerationConfig(dataset="excitation", trajectories=1, seed=seed,
+                                          excitation_duration=4.0, noise="realistic"),
+                         paths[name], progress=False)
+
+    def said() -> bool:
+        run = run_online(paths["data"], calibration=paths["cal"], source="effort")
+        return any("does not identify the payload's mass" in n for n in run.notes)
+
+    assert not said()
+    monkeypatch.setattr(ident, "UNIDENTIFIED_MASS_SHARE", 0.0)
+    assert said()

@@ -1649,25 +1649,35 @@ GAIN_REFUSAL_SHARE: float = 0.05
 UNIDENTIFIED_MASS_SHARE: float = 0.1
 
 
-def _refuse_unidentified_mass(res: IdentificationResult, text: str, base: str, sensor: str,
-                              ds: Dataset) -> None:
-    """Raise where the effort route's mass is not identified and its std is above
-    :data:`UNIDENTIFIED_MASS_SHARE` of the arm's mass (names the joints the recording holds
-    still, the usual cause)."""
+def unidentified_mass(mass: float, std: float, text: str, base: str, sensor: str,
+                      recordings: Sequence[Dataset]) -> str | None:
+    """What the effort route found where its mass is not identified and its std is above
+    :data:`UNIDENTIFIED_MASS_SHARE` of the arm's mass (``"-295 +- 182 kg (...) with J2, J3
+    held still"``: the joints that every one of ``recordings`` holds still, the usual
+    cause); None where the mass is an answer."""
     from torch_payload.usecases._inputs import MOVES_RAD, arm_mass, joint_travel
 
-    mass, std = float(res.parameters.mass), float(res.std[0])
     arm = arm_mass(text, base, sensor)
     if abs(mass) > Z_WARN * std or not (arm > 0 and std > UNIDENTIFIED_MASS_SHARE * arm):
-        return  # (a URDF without the links' masses gives no scale: answered)
-    still = [j + 1 for j, t in enumerate(joint_travel(ds)) if not t >= MOVES_RAD]
+        return None  # (a URDF without the links' masses gives no scale: answered)
+    travel = np.max([joint_travel(ds) for ds in recordings], axis=0)
+    still = [j + 1 for j, t in enumerate(travel) if not t >= MOVES_RAD]
+    return (f"{mass:.4g} +- {std:.3g} kg (within {Z_WARN:g} std of zero, the std above "
+            f"{100 * UNIDENTIFIED_MASS_SHARE:g} % of the arm's own {arm:.3g} kg)"
+            + (f" with {', '.join(f'J{j}' for j in still)} held still" if still else ""))
+
+
+def _refuse_unidentified_mass(res: IdentificationResult, text: str, base: str, sensor: str,
+                              ds: Dataset) -> None:
+    """Raise where :func:`unidentified_mass` finds the effort route's mass no answer."""
+    found = unidentified_mass(float(res.parameters.mass), float(res.std[0]), text, base,
+                              sensor, [ds])
+    if found is None:
+        return
     where = f" {ds.path}" if ds.path is not None else ""
     raise ValueError(
-        f"--data{where}: expected a motion that identifies the payload's mass, found "
-        f"{mass:.4g} +- {std:.3g} kg (within {Z_WARN:g} std of zero, the std above "
-        f"{100 * UNIDENTIFIED_MASS_SHARE:g} % of the arm's own {arm:.3g} kg)"
-        + (f" with {', '.join(f'J{j}' for j in still)} held still" if still else "")
-        + ": record a motion that moves the joints carrying the payload's weight through "
+        f"--data{where}: expected a motion that identifies the payload's mass, found {found}"
+        ": record a motion that moves the joints carrying the payload's weight through "
         "several postures (an excitation)")
 
 

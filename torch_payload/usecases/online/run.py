@@ -625,6 +625,15 @@ def run_online(
             and cal.phi_gripper_covariance is not None):
         var_g = np.diagonal(np.asarray(cal.phi_gripper_covariance, dtype=np.float64))
         std[:, :10] = np.sqrt(std[:, :10] ** 2 + var_g)
+    if source == "effort" and len(std):
+        from torch_payload.usecases.identify import unidentified_mass
+
+        found = unidentified_mass(float(estimate[-1, 0]), float(std[-1, 0]), text, base_frame,
+                                  sensor_frame, datasets)
+        if found is not None:  # (a stream is not refused at its end: said instead)
+            notes.append(f"the motion does not identify the payload's mass: {found}; record "
+                         "a motion that moves the joints carrying its weight through several "
+                         "postures (an excitation)")
     run = OnlineRun(t=t_all, estimate=estimate, std=std, nis=nis, names=est.names, body=body,
                     source=source, method=method, truth=truth, swaps=swaps, alarms=alarms,
                     onsets=onsets, convergence=[], detections=[], false_alarms=0,

@@ -5,6 +5,7 @@ std above a tenth of the arm's mass, is refused (``_refuse_unidentified_mass``).
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -119,3 +120,37 @@ def test_an_online_stream_says_when_the_mass_is_not_identified(
     assert not said()
     monkeypatch.setattr(ident, "UNIDENTIFIED_MASS_SHARE", 0.0)
     assert said()
+
+
+def test_a_calibration_made_beforehand_is_checked_against_the_stream(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A robot-alone excitation of a sixth of the amplitude calibrates (its joints move)
+    but covers too little of a full excitation's travel: run_online refuses it, given as a
+    file or as the Calibration made from it (which keeps the travel)."""
+    import dataclasses
+
+    from torch_payload.sim import TrajectoryPlanner
+    from torch_payload.usecases.online import calibrate, run_online
+
+    plan = TrajectoryPlanner.plan_excitation
+
+    def small(self: TrajectoryPlanner, *args: object, **kw: object) -> object:
+        tr = plan(self, *args, **kw)
+        return dataclasses.replace(tr, a=tr.a / 6, b=tr.b / 6)
+
+    cal, data = tmp_path / "small.parquet", tmp_path / "data.parquet"
+    monkeypatch.setattr(TrajectoryPlanner, "plan_excitation", small)
+    generate_dataset(GenerationConfig(dataset="excitation", trajectories=1, seed=61,
+                                      noise="realistic", excitation_duration=6.0), cal,
+                     progress=False)
+    monkeypatch.undo()
+    generate_dataset(GenerationConfig(dataset="excitation", trajectories=1, seed=4,
+                                      excitation_duration=4.0, noise="realistic"), data,
+                     progress=False)
+    made = calibrate(cal)
+    assert made.joint_travel is not None and made.friction is not None
+    for given, named in ((cal, f"--calibration {cal}: "), (made, "--calibration: ")):
+        with pytest.raises(ValueError, match=f"^{re.escape(named)}expected a robot-alone"):
+            run_online(data, calibration=given, source="effort")
+    # the F/T route does not use the robot model: not asked
+    run_online(data, calibration=made, source="wrench")

@@ -5,6 +5,7 @@ that is strict (no NaN)."""
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -107,8 +108,9 @@ def arm_mass(text: str, base: str, sensor: str) -> float:
                      if (i := model.inertials.get(j.child)) is not None))
 
 
-def check_calibration_covers(ds: Dataset, cal: Dataset) -> None:
-    """Refuse a robot-alone recording ``cal`` (``--calibration``) that holds still a joint
+def check_calibration_covers(ds: Dataset, cal: Dataset | Sequence[float]) -> None:
+    """Refuse a robot-alone recording ``cal`` (``--calibration``; or its joints' travel,
+    :func:`joint_travel`, as a calibration made from it keeps it) that holds still a joint
     the payload recording ``ds`` moves (:data:`MOVES_RAD`, :data:`COVER_SHARE`,
     :data:`COVER_RAD`): the robot model calibrated on it knows that joint's friction, drive
     gain and the arm's weight on it at one angle only, and the payload's torques come out
@@ -119,12 +121,13 @@ def check_calibration_covers(ds: Dataset, cal: Dataset) -> None:
             joint the payload recording moves ..., found J2 0.00 of 2.81 rad ... of travel
             (the payload recording FILE): ...``, saying what to record.
     """
-    data, own = joint_travel(ds), joint_travel(cal)
+    data = joint_travel(ds)
+    own = joint_travel(cal) if isinstance(cal, Dataset) else np.asarray(cal, dtype=np.float64)
     short = [j for j in range(len(data)) if data[j] >= MOVES_RAD
              and not own[j] >= min(COVER_SHARE * data[j], COVER_RAD)]
     if not short:
         return
-    where = f" {cal.path}" if cal.path is not None else ""
+    where = f" {cal.path}" if isinstance(cal, Dataset) and cal.path is not None else ""
     of = f" (the payload recording {ds.path})" if ds.path is not None else ""
     joints = ", ".join(f"J{j + 1} {own[j]:.2f} of {data[j]:.2f} rad" for j in short)
     raise ValueError(

@@ -24,6 +24,7 @@ from torch_payload.usecases._inputs import (
     as_dataset,
     check_gripper_only,
     check_robot,
+    joint_travel,
     lacks_signal,
 )
 from torch_payload.usecases.online._constants import (
@@ -71,6 +72,10 @@ class Calibration:
     #: model ``calibrated``), whose prediction the route subtracts and whose gains scale the
     #: payload's torques; None: the URDF's torques (``urdf``), the friction as unknowns
     robot_model: Any = None
+    #: (6,) [rad] each joint's travel in the calibration recording (``joint_travel``), or
+    #: None (made by hand): what ``run_online`` checks a payload stream's motion against
+    #: (:func:`~torch_payload.usecases._inputs.check_calibration_covers`)
+    joint_travel: tuple[float, ...] | None = None
 
 
 def calibrate(
@@ -180,7 +185,7 @@ def calibrate(
                        effort_noise_std=e_std, friction=fr, friction_std=fr_std,
                        phi_gripper_covariance=tuple(map(tuple, res.covariance[:10, :10].tolist())),
                        cutoff_hz=cutoff_hz, filtering=filtering, coulomb_velocity=vc_best,
-                       robot_model=rm)
+                       robot_model=rm, joint_travel=tuple(joint_travel(ds).tolist()))
 
 
 def _effort_model(effort_model: str, ds: Dataset, filtering: str) -> str:
@@ -274,7 +279,7 @@ def _effort_only_calibration(ds: Dataset, text: str, base_frame: str, sensor_fra
                        effort_noise_std=e_std, friction=fr, friction_std=fr_std,
                        phi_gripper_covariance=tuple((0.0,) * 10 for _ in range(10)),
                        cutoff_hz=cutoff_hz, filtering=filtering, coulomb_velocity=vc,
-                       robot_model=rm)
+                       robot_model=rm, joint_travel=tuple(joint_travel(ds).tolist()))
 
 
 def _weighted_fit(A: _Array, y: _Array, counted: _Array) -> tuple[_Array, _Array, _Array]:

@@ -393,6 +393,9 @@ def run_online(
                 f"but this run uses filtering={filtering!r} at {cutoff_hz} Hz; its noise "
                 "std and friction belong to its own preprocessing: calibrate() with the "
                 "run's settings, or pass noise_std")
+        if source == "effort" and cal.joint_travel is not None:
+            for ds in datasets:
+                check_calibration_covers(ds, cal.joint_travel)
     elif calibration is not None:
         if source == "effort":  # (calibrate() checks the robot and the payload again)
             calibration = as_dataset(calibration, "calibration")

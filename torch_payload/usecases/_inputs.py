@@ -16,7 +16,7 @@ from torch_payload.datasets import Dataset, read_dataset, robot_hash
 
 __all__ = ["COVER_RAD", "COVER_SHARE", "MOVES_RAD", "arm_mass", "as_dataset",
            "check_calibration_covers", "check_gripper_only", "check_robot", "joint_travel",
-           "json_safe", "lacks_signal"]
+           "json_safe", "lacks_signal", "robot_alone"]
 
 #: A joint moves in a recording when its angle travels at least this far [rad] (max - min
 #: over the whole recording): a joint held still is far below it (the real UR10e's
@@ -88,6 +88,16 @@ def check_gripper_only(**recordings: Dataset | None) -> None:
             f"{flag}{where}: the recording holds a payload (its metadata: {mass:g} kg); a "
             "calibration recording must be of the gripper (robot) alone: pass the "
             "recording made without the payload")
+
+
+def robot_alone(calibration: Dataset | str | Path, text: str) -> Dataset:
+    """The robot-alone recording ``calibration`` (``--calibration``) as a dataset, checked
+    to be of the robot ``text`` (:func:`check_robot`) and to hold no payload
+    (:func:`check_gripper_only`)."""
+    ds = as_dataset(calibration, "calibration")
+    check_robot(ds, text, "calibration")
+    check_gripper_only(calibration=ds)
+    return ds
 
 
 def joint_travel(ds: Dataset) -> np.ndarray:

@@ -33,9 +33,9 @@ from torch_payload.rigid_body import PHI_NAMES, InertialParameters, regressor
 from torch_payload.usecases._inputs import (
     as_dataset,
     check_calibration_covers,
-    check_gripper_only,
     check_robot,
     lacks_signal,
+    robot_alone,
 )
 
 __all__ = ["write_report"]
@@ -111,9 +111,7 @@ def write_report(
         effort_only = lacks_signal(ds, "wrench")
         covers = True
         if calibration is not None:
-            calibration = as_dataset(calibration, "calibration")
-            check_robot(calibration, text, "calibration")
-            check_gripper_only(calibration=calibration)
+            calibration = robot_alone(calibration, text)
             try:
                 check_calibration_covers(ds, calibration)
             except ValueError:

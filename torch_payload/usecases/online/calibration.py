@@ -21,11 +21,9 @@ from torch_payload.signal import (
     filter_variance_inflation,
 )
 from torch_payload.usecases._inputs import (
-    as_dataset,
-    check_gripper_only,
-    check_robot,
     joint_travel,
     lacks_signal,
+    robot_alone,
 )
 from torch_payload.usecases.online._constants import (
     DEFAULT_WRENCH_NOISE_STD,
@@ -129,10 +127,8 @@ def calibrate(
         preprocess,
     )
 
-    ds = as_dataset(calibration, "calibration")
     text = urdf_text(robot)
-    check_robot(ds, text, "calibration")
-    check_gripper_only(calibration=ds)
+    ds = robot_alone(calibration, text)
     model_name = _effort_model(effort_model, ds, filtering) if effort else "urdf"
     no_wrench = lacks_signal(ds, "wrench")
     if no_wrench and not effort:

@@ -35,9 +35,9 @@ from torch_payload.signal import (
 from torch_payload.usecases._inputs import (
     as_dataset,
     check_calibration_covers,
-    check_gripper_only,
     check_robot,
     json_safe,
+    robot_alone,
 )
 from torch_payload.usecases.online._constants import (
     COM_TOLERANCE_MM,
@@ -397,10 +397,8 @@ def run_online(
             for ds in datasets:
                 check_calibration_covers(ds, cal.joint_travel)
     elif calibration is not None:
-        if source == "effort":  # (calibrate() checks the robot and the payload again)
-            calibration = as_dataset(calibration, "calibration")
-            check_robot(calibration, text, "calibration")
-            check_gripper_only(calibration=calibration)
+        if source == "effort":  # (before calibrate(), whose friction fit fails first)
+            calibration = robot_alone(calibration, text)
             for ds in datasets:
                 check_calibration_covers(ds, calibration)
         cal = calibrate(calibration, robot=robot, base_frame=base_frame,
